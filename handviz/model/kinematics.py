@@ -1,0 +1,404 @@
+"""Forward kinematics as the seed's matrix products (spec section 2).
+
+A point P given in rest-pose coordinates on a segment moves to ``T(theta) @ P``, where T is the
+product of the seed's factors for that segment, read left to right:
+
+    palm                    T8 T5 T6 T7
+    F proximal              T8 T5 T6 T7 T4 T2 T3 T1
+    F middle                T8 T5 T6 T7 T4 T2 T3 P3 P2 P1
+    F distal (I, M, R, L)   T8 T5 T6 T7 T4 T2 T3 P3 P2 N3 N2 N1
+    thumb distal            T8 T5 T6 T7 T4 T2 T3 P3 P2 P1     (P2 = Rx(dip_T), P1 = Tr(-m_T))
+
+with T8 = Tr(x, y, z), T5 = Ry(pitch), T6 = Rx(yaw), T7 = Rz(roll), T4 = Tr(j), T2 = Rx(mcp_x),
+T3 = Rz(mcp_z), T1 = Tr(-j), P3 = Tr(0, Ln, 0), P2 = Rx(pip), P1 = Tr(-m), N3 = Tr(0, Lm, 0),
+N2 = Rx(dip), N1 = Tr(-q); j, m, q the rest positions of the finger's MCP, PIP and DIP joints.
+
+Three paths compute it:
+- :func:`factor_chain` lists one segment's factors with their numbers (for teaching views);
+- :func:`segment_frames` multiplies the same factors, batched over poses and fingers;
+- :func:`joint_positions` is the batch path for joint positions: the same products with the
+  translations and the x/z rotations multiplied out by hand, so a million poses take a fraction
+  of a second. The tests hold all three equal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from handviz.model.geometry import FINGER_JOINTS, JOINT_NAMES, SEGMENT_NAMES, HandGeometry
+from handviz.model.parameters import DIP_PER_PIP, FINGERS, INDEX
+
+# -- the seed's elementary matrices, batched over any leading shape ----------------------------
+
+
+def rot_x(angle_rad: np.ndarray | float) -> np.ndarray:
+    """The seed's Rx: turns +y towards +z for a positive angle. Shape (..., 4, 4)."""
+    a = np.asarray(angle_rad, dtype=float)
+    m = np.zeros(a.shape + (4, 4))
+    c, s = np.cos(a), np.sin(a)
+    m[..., 0, 0] = 1.0
+    m[..., 1, 1] = c
+    m[..., 1, 2] = -s
+    m[..., 2, 1] = s
+    m[..., 2, 2] = c
+    m[..., 3, 3] = 1.0
+    return m
+
+
+def rot_y(angle_rad: np.ndarray | float) -> np.ndarray:
+    """The seed's Ry: turns +z towards +x for a positive angle. Shape (..., 4, 4)."""
+    a = np.asarray(angle_rad, dtype=float)
+    m = np.zeros(a.shape + (4, 4))
+    c, s = np.cos(a), np.sin(a)
+    m[..., 0, 0] = c
+    m[..., 0, 2] = s
+    m[..., 1, 1] = 1.0
+    m[..., 2, 0] = -s
+    m[..., 2, 2] = c
+    m[..., 3, 3] = 1.0
+    return m
+
+
+def rot_z(angle_rad: np.ndarray | float) -> np.ndarray:
+    """The seed's Rz: turns +x towards +y for a positive angle. Shape (..., 4, 4)."""
+    a = np.asarray(angle_rad, dtype=float)
+    m = np.zeros(a.shape + (4, 4))
+    c, s = np.cos(a), np.sin(a)
+    m[..., 0, 0] = c
+    m[..., 0, 1] = -s
+    m[..., 1, 0] = s
+    m[..., 1, 1] = c
+    m[..., 2, 2] = 1.0
+    m[..., 3, 3] = 1.0
+    return m
+
+
+def translation(v: np.ndarray) -> np.ndarray:
+    """The seed's L(dx, dy, dz). ``v`` has shape (..., 3); result (..., 4, 4)."""
+    v = np.asarray(v, dtype=float)
+    m = np.zeros(v.shape[:-1] + (4, 4))
+    m[..., 0, 0] = m[..., 1, 1] = m[..., 2, 2] = m[..., 3, 3] = 1.0
+    m[..., :3, 3] = v
+    return m
+
+
+# -- the factors of one segment, named -----------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Factor:
+    """One factor of a segment's transform, as the seed names and writes it."""
+
+    name: str  # "T8", "P2", ...
+    matrix: np.ndarray  # 4x4
+    kind: Literal["translation", "rotation"]
+    formula: str  # "Tr(x, y, z)", "Rx(mcp_x_I)", "Tr(-j)", ...
+    parameter: str | None  # the pose parameter it depends on (None for fixed translations)
+    axis: Literal["x", "y", "z"] | None  # rotation axis
+    angle_deg: float | None
+    #: The joint whose local frame this factor acts in ("wrist", "I_mcp", "I_pip", ...).
+    joint: str
+
+    def as_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "kind": self.kind,
+            "formula": self.formula,
+            "parameter": self.parameter,
+            "axis": self.axis,
+            "angle_deg": self.angle_deg,
+            "joint": self.joint,
+            "matrix": self.matrix.tolist(),
+        }
+
+
+def _third_parameter(f: str) -> str:
+    return "dip_T" if f == "T" else f"pip_{f}"
+
+
+def factor_chain(segment: str, theta: np.ndarray, geometry: HandGeometry) -> list[Factor]:
+    """The seed's factors of ``segment`` in product order (left to right), with their numbers.
+
+    ``theta`` is a checked 21-array (degrees, mm). The product of the matrices is the segment's
+    world frame, ``segment_frames(...)[segment]``.
+    """
+    if segment not in SEGMENT_NAMES:
+        raise ValueError(f"unknown segment {segment!r}; segments are {', '.join(SEGMENT_NAMES)}")
+    t = np.asarray(theta, dtype=float)
+    deg = {name: float(t[i]) for name, i in INDEX.items()}
+
+    def rot(name, axis, param, angle_deg, joint):
+        fn = {"x": rot_x, "y": rot_y, "z": rot_z}[axis]
+        return Factor(
+            name,
+            fn(np.deg2rad(angle_deg)),
+            "rotation",
+            f"R{axis}({param})",
+            param,
+            axis,
+            angle_deg,
+            joint,
+        )
+
+    def tr(name, v, formula, param, joint):
+        return Factor(
+            name, translation(np.asarray(v)), "translation", formula, param, None, None, joint
+        )
+
+    chain = [
+        tr("T8", t[:3], "Tr(x, y, z)", "x, y, z", "wrist"),
+        rot("T5", "y", "pitch", deg["pitch"], "wrist"),
+        rot("T6", "x", "yaw", deg["yaw"], "wrist"),
+        rot("T7", "z", "roll", deg["roll"], "wrist"),
+    ]
+    if segment == "palm":
+        return chain
+    f, part = segment.split("_")
+    rest = geometry.joint_rest()
+    names = FINGER_JOINTS[f]
+    j, m = rest[f"{f}_mcp"], rest[f"{f}_{names[1]}"]
+    mcp, second = f"{f}_mcp", f"{f}_{names[1]}"
+    chain += [
+        tr("T4", j, "Tr(j)", None, mcp),
+        rot("T2", "x", f"mcp_x_{f}", deg[f"mcp_x_{f}"], mcp),
+        rot("T3", "z", f"mcp_z_{f}", deg[f"mcp_z_{f}"], mcp),
+    ]
+    if part == "proximal":
+        return chain + [tr("T1", -j, "Tr(-j)", None, mcp)]
+    third = _third_parameter(f)
+    chain += [
+        tr("P3", [0.0, m[1] - j[1], 0.0], "Tr(0, Ln, 0)", None, second),
+        rot("P2", "x", third, deg[third], second),
+    ]
+    if part == "middle" or f == "T":
+        return chain + [tr("P1", -m, "Tr(-m)", None, second)]
+    q = rest[f"{f}_dip"]
+    dip_deg = DIP_PER_PIP * deg[third]
+    n2 = rot("N2", "x", f"pip_{f}", dip_deg, f"{f}_dip")
+    n2 = Factor(
+        "N2", n2.matrix, "rotation", f"Rx(dip_{f} = 2/3 pip_{f})", third, "x", dip_deg, f"{f}_dip"
+    )
+    return chain + [
+        tr("N3", [0.0, q[1] - m[1], 0.0], "Tr(0, Lm, 0)", None, f"{f}_dip"),
+        n2,
+        tr("N1", -q, "Tr(-q)", None, f"{f}_dip"),
+    ]
+
+
+def chain_product(chain: list[Factor]) -> np.ndarray:
+    """The product of a factor chain, left to right."""
+    out = np.eye(4)
+    for factor in chain:
+        out = out @ factor.matrix
+    return out
+
+
+# -- batched products ----------------------------------------------------------------------------
+
+_MCP_X = np.array([INDEX[f"mcp_x_{f}"] for f in FINGERS])
+_MCP_Z = np.array([INDEX[f"mcp_z_{f}"] for f in FINGERS])
+_THIRD = np.array([INDEX[_third_parameter(f)] for f in FINGERS])
+_YAW, _PITCH, _ROLL = INDEX["yaw"], INDEX["pitch"], INDEX["roll"]
+
+
+@dataclass(frozen=True)
+class _ChainConstants:
+    """Rest positions the products need, stacked per finger (T, I, M, R, L)."""
+
+    j: np.ndarray  # (5, 3) MCP
+    m: np.ndarray  # (5, 3) second joint (PIP, or the thumb's IP)
+    q: np.ndarray  # (4, 3) DIP of I, M, R, L
+    lengths: np.ndarray  # (5, 3) phalanx lengths; the thumb's third is 0
+    rest_joints: np.ndarray  # (20, 3) in JOINT_NAMES order
+    joint_segment: np.ndarray  # (20,) index into SEGMENT_NAMES of the segment carrying the joint
+
+
+def chain_constants(geometry: HandGeometry) -> _ChainConstants:
+    rest = geometry.joint_rest()
+    lengths = np.zeros((5, 3))
+    for k, f in enumerate(FINGERS):
+        g = geometry.lengths(f)
+        lengths[k, : len(g)] = g
+    seg_of = {"wrist": "palm"}
+    for f in FINGERS:
+        n = FINGER_JOINTS[f]
+        seg_of[f"{f}_mcp"] = f"{f}_proximal"
+        seg_of[f"{f}_{n[1]}"] = f"{f}_distal" if f == "T" else f"{f}_middle"
+        for name in n[2:]:
+            seg_of[f"{f}_{name}"] = f"{f}_distal"
+    return _ChainConstants(
+        j=np.array([rest[f"{f}_mcp"] for f in FINGERS]),
+        m=np.array([rest[f"{f}_{FINGER_JOINTS[f][1]}"] for f in FINGERS]),
+        q=np.array([rest[f"{f}_dip"] for f in FINGERS[1:]]),
+        lengths=lengths,
+        rest_joints=np.array([rest[name] for name in JOINT_NAMES]),
+        joint_segment=np.array([SEGMENT_NAMES.index(seg_of[name]) for name in JOINT_NAMES]),
+    )
+
+
+def palm_rotation(c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Ry(pitch) Rx(yaw) Rz(roll) from cos and sin of the (N, 21) pose angles: (N, 3, 3)."""
+    cy, sy, cp, sp = c[:, _YAW], s[:, _YAW], c[:, _PITCH], s[:, _PITCH]
+    cr, sr = c[:, _ROLL], s[:, _ROLL]
+    rg = np.empty((c.shape[0], 3, 3))
+    rg[:, 0, 0] = cp * cr + sp * sy * sr
+    rg[:, 0, 1] = -cp * sr + sp * sy * cr
+    rg[:, 0, 2] = sp * cy
+    rg[:, 1, 0] = cy * sr
+    rg[:, 1, 1] = cy * cr
+    rg[:, 1, 2] = -sy
+    rg[:, 2, 0] = -sp * cr + cp * sy * sr
+    rg[:, 2, 1] = sp * sr + cp * sy * cr
+    rg[:, 2, 2] = cp * cy
+    return rg
+
+
+# The 22 elementary rotations of the seed's products, in one stack: T5 Ry(pitch), T6 Rx(yaw),
+# T7 Rz(roll); then per finger T2 Rx(mcp_x) (5), T3 Rz(mcp_z) (5), P2 Rx(pip or dip_T) (5) and
+# N2 Rx(dip) (4, dip = 2/3 pip). Built with a few indexed writes, whatever the number of poses.
+_ELEM_AXES = "yxz" + "x" * 5 + "z" * 5 + "x" * 5 + "x" * 4
+_ELEM_SOURCE = np.array([_PITCH, _YAW, _ROLL, *_MCP_X, *_MCP_Z, *_THIRD, *_THIRD[1:]])
+_ELEM_FACTOR = np.array([1.0] * 18 + [DIP_PER_PIP] * 4) * (np.pi / 180.0)
+# (row, col) of cos, sin and -sin in each axis's 3x3 matrix, and of the 1 on the axis
+_AXIS_SLOTS = {
+    "x": ((1, 1), (2, 2), (2, 1), (1, 2), (0, 0)),
+    "y": ((0, 0), (2, 2), (0, 2), (2, 0), (1, 1)),
+    "z": ((0, 0), (1, 1), (1, 0), (0, 1), (2, 2)),
+}
+
+
+def _slots(which: int) -> tuple[np.ndarray, np.ndarray]:
+    flat, src = [], []
+    for e, axis in enumerate(_ELEM_AXES):
+        for slot in _AXIS_SLOTS[axis][which : which + (2 if which == 0 else 1)]:
+            flat.append(e * 9 + slot[0] * 3 + slot[1])
+            src.append(e)
+    return np.array(flat), np.array(src)
+
+
+_COS_FLAT, _COS_SRC = _slots(0)
+_SIN_FLAT, _SIN_SRC = _slots(2)
+_NSIN_FLAT, _NSIN_SRC = _slots(3)
+_ONE_FLAT = np.array(
+    [e * 9 + _AXIS_SLOTS[a][4][0] * 3 + _AXIS_SLOTS[a][4][1] for e, a in enumerate(_ELEM_AXES)]
+)
+
+
+def elementary_rotations(thetas: np.ndarray) -> np.ndarray:
+    """The 22 elementary 3x3 rotations of (N, 21) poses: (N, 22, 3, 3)."""
+    n = thetas.shape[0]
+    ang = thetas[:, _ELEM_SOURCE] * _ELEM_FACTOR
+    c, s = np.cos(ang), np.sin(ang)
+    e = np.zeros((n, 22 * 9))
+    e[:, _ONE_FLAT] = 1.0
+    e[:, _COS_FLAT] = c[:, _COS_SRC]
+    e[:, _SIN_FLAT] = s[:, _SIN_SRC]
+    e[:, _NSIN_FLAT] = -s[:, _NSIN_SRC]
+    return e.reshape(n, 22, 3, 3)
+
+
+def _about(parent_r, parent_t, local_r, centre):
+    """parent . Tr(centre) . local_r . Tr(-centre), as rotation and translation."""
+    rot = parent_r @ local_r
+    t = parent_t + ((parent_r - rot) @ centre[..., None])[..., 0]
+    return rot, t
+
+
+# palm, T_proximal, T_distal (the thumb's second level), then proximal, middle, distal of I..L
+_LEVEL_TO_SEGMENT = np.array([0, 1, 6, 2, 7, 11, 3, 8, 12, 4, 9, 13, 5, 10, 14])
+
+
+def segment_frames(thetas: np.ndarray, k: _ChainConstants) -> np.ndarray:
+    """World frame of every segment, (N, 15, 4, 4) in ``SEGMENT_NAMES`` order.
+
+    Batched over poses and fingers. Because each finger's joints lie on one line parallel to y,
+    the seed's products regroup into a rotation about each joint's rest position: for example
+    T4 T2 T3 T1 = Tr(j) R1 Tr(-j) and T1^-1 P3 P2 P1 = Tr(m) Rx(pip) Tr(-m). Each level of the
+    tree is then one rotation [R | c - R c] composed onto its parent.
+    """
+    n = thetas.shape[0]
+    e = elementary_rotations(thetas)
+    rg = e[:, 0] @ e[:, 1] @ e[:, 2]  # T5 T6 T7
+    t0 = thetas[:, None, :3]
+    prox_r, prox_t = _about(rg[:, None], t0, e[:, 3:8] @ e[:, 8:13], k.j)  # T2 T3 about j
+    mid_r, mid_t = _about(prox_r, prox_t, e[:, 13:18], k.m)  # P2 about m
+    dist_r, dist_t = _about(mid_r[:, 1:], mid_t[:, 1:], e[:, 18:22], k.q)  # N2 about q
+    # level-major (palm, 5 proximal, 5 second, 4 distal), then into SEGMENT_NAMES order
+    rot = np.concatenate([rg[:, None], prox_r, mid_r, dist_r], axis=1)[:, _LEVEL_TO_SEGMENT]
+    trans = np.concatenate([t0, prox_t, mid_t, dist_t], axis=1)[:, _LEVEL_TO_SEGMENT]
+    out = np.zeros((n, 15, 4, 4))
+    out[..., :3, :3] = rot
+    out[..., :3, 3] = trans
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def joints_from_frames(frames: np.ndarray, k: _ChainConstants) -> np.ndarray:
+    """Joint positions (N, 20, 3) from segment frames (N, 15, 4, 4)."""
+    f = frames[:, k.joint_segment]
+    return (f[..., :3, :3] @ k.rest_joints[..., None])[..., 0] + f[..., :3, 3]
+
+
+_CHUNK = 2048
+
+
+def joint_positions(thetas: np.ndarray, k: _ChainConstants) -> np.ndarray:
+    """The batch path: joint positions (N, 20, 3) of (N, 21) poses, in ``JOINT_NAMES`` order.
+
+    The seed's products multiplied out. In the MCP's rotated frame R1 = Rx(mcp_x) Rz(mcp_z), a
+    finger's joints sit at (0, vy, vz) with vy, vz sums of the phalanx lengths times cosines and
+    sines of the accumulated PIP and DIP flexion; R1 maps (0, vy, vz) to vy*R1[:, 1] + vz*R1[:, 2].
+    Computed component-major on chunks of poses so the temporaries stay in cache.
+    """
+    n = thetas.shape[0]
+    out = np.empty((n, 20, 3))
+    for start in range(0, n, _CHUNK):
+        chunk = thetas[start : start + _CHUNK]
+        out[start : start + len(chunk)] = _joint_chunk(chunk, k).transpose(2, 1, 0)
+    return out
+
+
+def _joint_chunk(thetas: np.ndarray, k: _ChainConstants) -> np.ndarray:
+    """(3, 20, n) joint positions of a chunk of poses (component, joint, pose)."""
+    n = thetas.shape[0]
+    r = np.deg2rad(thetas.T)  # (21, n), rows contiguous
+    c, s = np.empty_like(r), np.empty_like(r)
+    np.cos(r[3:], out=c[3:])  # angles only: float64 cos and sin dominate the cost
+    np.sin(r[3:], out=s[3:])
+    rg = palm_rotation(c.T, s.T)  # (n, 3, 3)
+    rg = np.ascontiguousarray(rg.transpose(1, 2, 0))  # (3, 3, n)
+    ca, sa, cb, sb = c[_MCP_X], s[_MCP_X], c[_MCP_Z], s[_MCP_Z]  # (5, n)
+    p = r[_THIRD]
+    pd = p.copy()
+    pd[1:] *= 1.0 + DIP_PER_PIP  # pip + dip; the thumb has no third phalanx (length 0)
+    l1, l2, l3 = (k.lengths[:, i, None] for i in range(3))
+    vy = np.empty((5, 3, n))
+    vz = np.empty((5, 3, n))
+    vy[:, 0] = l1
+    vz[:, 0] = 0.0
+    vy[:, 1] = l1 + l2 * c[_THIRD]
+    vz[:, 1] = l2 * s[_THIRD]
+    vy[:, 2] = vy[:, 1] + l3 * np.cos(pd)
+    vz[:, 2] = vz[:, 1] + l3 * np.sin(pd)
+    local = np.empty((3, 5, 4, n))  # component, finger, joint, pose
+    local[:, :, 0] = k.j.T[:, :, None]
+    jx, jy, jz = (k.j[:, i, None, None] for i in range(3))
+    local[0, :, 1:] = jx - vy * sb[:, None]
+    local[1, :, 1:] = jy + vy * (ca * cb)[:, None] - vz * sa[:, None]
+    local[2, :, 1:] = jz + vy * (sa * cb)[:, None] + vz * ca[:, None]
+    pts = np.empty((3, 20, n))
+    pts[:, 0] = 0.0
+    pts[:, 1:4] = local[:, 0, :3]
+    pts[:, 4:] = local[:, 1:].reshape(3, 16, n)
+    world = np.empty((3, 20, n))
+    tmp = np.empty((20, n))
+    for i in range(3):
+        w = world[i]
+        np.multiply(rg[i, 0], pts[0], out=w)
+        w += np.multiply(rg[i, 1], pts[1], out=tmp)
+        w += np.multiply(rg[i, 2], pts[2], out=tmp)
+        w += thetas[:, i]
+    return world
