@@ -1,0 +1,81 @@
+"""`handviz serve`: the viewer and, beside it, the REST service."""
+
+from __future__ import annotations
+
+import argparse
+import threading
+from pathlib import Path
+
+from handviz.viewer.playback import LIVE_SOURCES
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "serve",
+        help="start the web viewer (and the REST service beside it)",
+        description="Start the viser viewer and pose editor and, beside it, the REST service. "
+        "With no source it plays the bundled demo recording.",
+    )
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--recording", type=Path, metavar="PATH", help="a recording to play")
+    src.add_argument("--source", choices=LIVE_SOURCES, help="a live source instead")
+    src.add_argument("--no-data", action="store_true", help="the model alone, no depth frames")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=8080, help="viewer port (default 8080)")
+    p.add_argument("--api-port", type=int, default=8000, help="REST port (default 8000)")
+    p.add_argument("--no-api", action="store_true", help="do not start the REST service")
+    p.set_defaults(func=run_serve)
+
+
+def start(args: argparse.Namespace):
+    """Start the viewer and the REST service; returns (app, api handle or None, messages)."""
+    from handviz.viewer.app import ViewerApp, demo_recordings
+
+    app = ViewerApp(host=args.host, port=args.port)
+    messages = []
+    if app.port != args.port:
+        messages.append(f"port {args.port} was busy: the viewer took {app.port}")
+    if args.recording is not None:
+        if not app.open_recording(args.recording):
+            messages.append(f"recording {args.recording} not loaded: {app._notices[-1][1]}")
+    elif args.source is not None:
+        if not app.open_source(args.source):
+            messages.append(f"source {args.source} not opened: {app._notices[-1][1]}")
+    elif not args.no_data:
+        demos = demo_recordings(app.demo_dir)
+        if not app.backends.has_depth:
+            messages.append(f"no demo recording: {app.backends.why_missing('depth')}")
+        elif not demos:
+            messages.append(f"no demo recording in {app.demo_dir}: showing the model alone")
+        elif not app.open_recording(demos[0]):
+            messages.append(f"demo recording not loaded: {app._notices[-1][1]}")
+    api = None
+    if not args.no_api:
+        if not app.backends.has_api:
+            messages.append(f"REST service not started: {app.backends.why_missing('api')}")
+        else:
+            try:
+                api_app = app.backends.create_api_app(model=app.model)
+                api = app.backends.start_api(api_app, args.host, args.api_port)
+            except (OSError, RuntimeError, SystemExit) as exc:
+                messages.append(f"REST service not started on port {args.api_port}: {exc}")
+    return app, api, messages
+
+
+def run_serve(args: argparse.Namespace) -> int:
+    app, api, messages = start(args)
+    print(f"handviz viewer:  {app.url}")
+    if api is not None:
+        print(f"handviz REST:    {api.url}  (docs at {api.url}/docs)")
+    for m in messages:
+        print(f"note: {m}")
+    print("Ctrl-C to stop.", flush=True)
+    try:
+        threading.Event().wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if api is not None:
+            api.stop()
+        app.stop()
+    return 0

@@ -1,0 +1,183 @@
+"""The fitting panel: fit this frame, track while playing, distance colours, ground truth.
+
+Fits run in one worker thread, one at a time. "Fit this frame" while a fit runs is refused with
+a message (no pile of fits); tracking hands the worker the newest frame and drops the older
+waiting one. The result goes into the shared pose, so it moves the sliders for everyone and a
+person can inspect and correct it.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import viser
+
+from handviz.model.parameters import clamp_theta
+
+SCALE_GRADIENT = "linear-gradient(90deg, rgb(40,170,80), rgb(240,200,40), rgb(220,40,40))"
+
+
+@dataclass(frozen=True)
+class FitJob:
+    """One fit to run: a frame's points (and its frame object) with an optional start."""
+
+    kind: str  # "fit" (one frame, on request) or "track" (every new frame while playing)
+    frame_index: int
+    points: np.ndarray
+    depth: Any
+    init: np.ndarray | None
+
+
+class FitWorker:
+    """One worker thread; at most one fit running and at most one waiting (the newest)."""
+
+    def __init__(
+        self,
+        run: Callable[[FitJob], Any],
+        on_done: Callable[[FitJob, Any, float], None],
+        on_fail: Callable[[FitJob, BaseException], None],
+    ):
+        self._run = run
+        self._on_done = on_done
+        self._on_fail = on_fail
+        self._cond = threading.Condition()
+        self._pending: FitJob | None = None
+        self._running: FitJob | None = None
+        self._stopped = False
+        self.completed = 0
+        self.dropped = 0
+        self._thread = threading.Thread(target=self._loop, name="handviz-fit", daemon=True)
+        self._thread.start()
+
+    @property
+    def busy(self) -> bool:
+        with self._cond:
+            return self._running is not None or self._pending is not None
+
+    def submit(self, job: FitJob) -> str:
+        """Hand over a job: "started", "waiting" (behind the running one), "replaced" (it took
+        the place of a waiting track job, which is dropped) or "busy" (refused)."""
+        with self._cond:
+            if self._stopped:
+                return "busy"
+            if job.kind == "fit" and (self._running is not None or self._pending is not None):
+                return "busy"  # one fit at a time: the user is told, nothing queues up
+            if self._pending is not None:
+                if self._pending.kind == "fit":
+                    return "busy"
+                self.dropped += 1
+                outcome = "replaced"
+            else:
+                outcome = "waiting" if self._running is not None else "started"
+            self._pending = job
+            self._cond.notify_all()
+            return outcome
+
+    def idle(self, timeout: float = 30.0) -> bool:
+        with self._cond:
+            return self._cond.wait_for(
+                lambda: self._pending is None and self._running is None, timeout
+            )
+
+    def stop(self) -> None:
+        with self._cond:
+            self._stopped = True
+            self._pending = None
+            self._cond.notify_all()
+        self._thread.join(timeout=5.0)
+
+    def _loop(self) -> None:
+        while True:
+            with self._cond:
+                self._cond.wait_for(lambda: self._pending is not None or self._stopped)
+                if self._stopped:
+                    return
+                job, self._pending = self._pending, None
+                self._running = job
+            t0 = time.perf_counter()
+            try:
+                result = self._run(job)
+                self.completed += 1
+                self._on_done(job, result, (time.perf_counter() - t0) * 1000.0)
+            except Exception as exc:
+                traceback.print_exc()
+                try:
+                    self._on_fail(job, exc)
+                except Exception:
+                    traceback.print_exc()
+            finally:
+                self._finish()  # only now is the worker free: the result has been applied
+
+    def _finish(self) -> None:
+        with self._cond:
+            self._running = None
+            self._cond.notify_all()
+
+
+def result_theta(result: Any) -> np.ndarray:
+    """A fit result's pose as a 21-array inside the ranges (solvers may overshoot by 1e-12)."""
+    theta = result.theta
+    if isinstance(theta, dict):
+        from handviz.model.parameters import theta_from_mapping
+
+        theta = theta_from_mapping(theta)
+    clamped, _ = clamp_theta(np.asarray(theta, dtype=float))
+    return clamped
+
+
+def status_text(job: FitJob, result: Any, wall_ms: float) -> str:
+    what = "Tracked" if job.kind == "track" else "Fitted"
+    mean = getattr(result, "residual_mean_mm", float("nan"))
+    median = getattr(result, "residual_median_mm", float("nan"))
+    ms = getattr(result, "time_ms", wall_ms)
+    conv = "converged" if getattr(result, "converged", False) else "not converged"
+    return (
+        f"{what} frame {job.frame_index}: residual mean **{mean:.2f} mm**, "
+        f"median {median:.2f} mm · {ms:.0f} ms · {conv} · {len(job.points):,} points"
+    )
+
+
+def legend_html(scale_mm: float) -> str:
+    return (
+        '<div style="font-size:0.8em;margin:0 0.5em">'
+        "distance of each point to the model surface"
+        f'<div style="height:10px;border-radius:3px;background:{SCALE_GRADIENT}"></div>'
+        '<div style="display:flex;justify-content:space-between">'
+        f"<span>0 mm</span><span>{scale_mm / 2:g} mm</span><span>≥ {scale_mm:g} mm</span>"
+        "</div></div>"
+    )
+
+
+class FittingPanel:
+    """Buttons, status line, colouring and ground-truth controls."""
+
+    def __init__(self, gui: viser.GuiApi, available: bool, note: str | None):
+        if note:
+            self.note = gui.add_markdown(f"_{note}_")
+        self.fit = gui.add_button("Fit this frame", icon=viser.Icon.TARGET, disabled=not available)
+        self.from_current = gui.add_checkbox(
+            "Start from the current pose",
+            False,
+            hint="Off: global search from nothing. On: refine the pose the sliders show",
+        )
+        self.track = gui.add_checkbox(
+            "Track while playing", False, disabled=not available, hint="Fit every new frame"
+        )
+        self.status = gui.add_markdown("No fit yet." if available else "Fitting not available.")
+        with gui.add_folder("Points coloured by distance"):
+            self.colour = gui.add_checkbox("Colour by distance", True)
+            self.scale = gui.add_slider(
+                "Scale (mm)", min=2.0, max=50.0, step=1.0, initial_value=20.0
+            )
+            self.legend = gui.add_html(legend_html(self.scale.value))
+            self.distance_text = gui.add_markdown("")
+        with gui.add_folder("Ground truth"):
+            self.truth = gui.add_checkbox("Show ground truth (ghost)", True)
+            self.truth_text = gui.add_markdown("_This source has no ground truth._")
+        self.scale.on_update(lambda e: setattr(self.legend, "content", legend_html(e.target.value)))

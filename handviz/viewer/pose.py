@@ -1,0 +1,279 @@
+"""The pose panel: 21 sliders in the seed's groups, derived DIPs, presets, pose files, /fk body.
+
+Every tab sees the same sliders (they are server-level GUI elements) and the same pose (the
+:class:`PoseStore`). A slider writes into the store; a change from anywhere else (a fit, a
+preset, a file) is written back into the sliders, which then see no change and stop.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Mapping
+
+import numpy as np
+import viser
+
+from handviz.model.parameters import (
+    COUPLED_FINGERS,
+    INDEX,
+    PARAMETER_NAMES,
+    PARAMETERS,
+    ParameterError,
+    dip_from_pip,
+    prepare_theta,
+    theta_to_mapping,
+)
+from handviz.viewer.state import PoseStore
+
+#: Working range of the wrist position sliders (mm); the number boxes take any value.
+POSITION_RANGES = {"x": (-500.0, 500.0), "y": (-500.0, 500.0), "z": (-1500.0, 500.0)}
+ANGLE_STEP = 0.5
+POSITION_STEP = 1.0
+
+GROUP_TITLES = {
+    "wrist position": "Wrist position (mm)",
+    "wrist rotation": "Wrist rotation (deg)",
+    "thumb": "Thumb (T)",
+    "index": "Index (I)",
+    "middle": "Middle (M)",
+    "ring": "Ring (R)",
+    "little": "Little (L)",
+}
+
+#: Named finger poses (degrees). A preset sets the 15 finger parameters (missing ones are 0)
+#: and keeps the wrist. Pinch and OK bring the thumb tip to the index tip (within 15 mm).
+PRESETS: dict[str, dict[str, float]] = {
+    "open hand": {
+        "mcp_z_T": -40,
+        "mcp_z_I": -12,
+        "mcp_z_R": 10,
+        "mcp_z_L": 20,
+    },
+    "fist": {
+        "mcp_x_T": 60,
+        "mcp_z_T": -5,
+        "dip_T": 45,
+        **{f"mcp_x_{f}": 90 for f in COUPLED_FINGERS},
+        **{f"pip_{f}": 110 for f in COUPLED_FINGERS},
+    },
+    "pointing": {
+        "mcp_x_T": 60,
+        "mcp_z_T": -5,
+        "dip_T": 45,
+        **{f"mcp_x_{f}": 90 for f in "MRL"},
+        **{f"pip_{f}": 110 for f in "MRL"},
+    },
+    "pinch": {
+        "mcp_x_T": 53,
+        "mcp_z_T": -6,
+        "dip_T": 19,
+        "mcp_x_I": 61,
+        "mcp_z_I": -26,
+        "pip_I": 55,
+        "mcp_x_M": 30,
+        "pip_M": 40,
+        "mcp_x_R": 35,
+        "pip_R": 45,
+        "mcp_x_L": 40,
+        "pip_L": 50,
+    },
+    "OK": {
+        "mcp_x_T": 53,
+        "mcp_z_T": -8,
+        "dip_T": 27,
+        "mcp_x_I": 56,
+        "mcp_z_I": -24,
+        "pip_I": 77,
+        "mcp_z_M": 2,
+        "mcp_z_R": 8,
+        "mcp_z_L": 15,
+    },
+}
+
+_FINGER_NAMES = PARAMETER_NAMES[6:]
+
+
+def preset_theta(name: str, current: np.ndarray) -> np.ndarray:
+    """``current`` with its 15 finger parameters replaced by the preset's."""
+    if name not in PRESETS:
+        raise KeyError(f"unknown preset {name!r}; presets are {', '.join(PRESETS)}")
+    theta = np.array(current, dtype=float)
+    theta[6:] = 0.0
+    for k, v in PRESETS[name].items():
+        theta[INDEX[k]] = v
+    return theta
+
+
+def pose_document(theta: np.ndarray) -> dict:
+    """The pose as the body of ``POST /fk``; also the pose file the viewer saves and loads."""
+    return {"theta": theta_to_mapping(theta), "clamp": False}
+
+
+def pose_text(theta: np.ndarray) -> str:
+    """The /fk body as readable JSON, rounded to 1e-4 (well below any slider step)."""
+    rounded = {k: round(v, 4) + 0.0 for k, v in theta_to_mapping(theta).items()}
+    return json.dumps({"theta": rounded, "clamp": False}, indent=1)
+
+
+def parse_pose_document(data: bytes | str | Mapping | list) -> np.ndarray:
+    """A pose file's content as a checked 21-array.
+
+    Accepts ``{"theta": {name: value}}``, ``{"theta": [21 numbers]}`` (with optional ``clamp``),
+    a bare mapping or a list. Raises ValueError (ParameterError) naming the problem.
+    """
+    if isinstance(data, bytes | str):
+        try:
+            data = json.loads(data)
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise ValueError(f"not valid JSON: {exc}") from None
+    clamp = False
+    if isinstance(data, Mapping) and "theta" in data:
+        clamp = bool(data.get("clamp", False))
+        data = data["theta"]
+    if not isinstance(data, Mapping | list):
+        raise ValueError('expected {"theta": {name: value, ...}} or a list of 21 numbers')
+    theta, _ = prepare_theta(data, clamp=clamp)
+    return theta
+
+
+class PosePanel:
+    """The sliders and tools of the pose tab."""
+
+    def __init__(
+        self,
+        gui: viser.GuiApi,
+        store: PoseStore,
+        home: np.ndarray,
+        notify: Callable[[viser.ClientHandle | None, str, str], None],
+    ):
+        self.store = store
+        self.home = np.asarray(home, dtype=float)
+        self._notify = notify
+        self.sliders: dict[str, viser.GuiSliderHandle] = {}
+        self.dip_boxes: dict[str, viser.GuiNumberHandle] = {}
+        theta = store.theta
+
+        with gui.add_folder("Pose tools", expand_by_default=True):
+            self.presets = gui.add_button_group("Preset", options=list(PRESETS))
+            self.presets.on_click(self._on_preset)
+            self.reset = gui.add_button(
+                "Reset", hint="Rest pose (fingers straight) at the starting wrist placement"
+            )
+            self.reset.on_click(lambda event: self.store.set(self.home, "reset"))
+            self.save = gui.add_button("Save pose (JSON)", hint="Download the pose file")
+            self.save.on_click(self._on_save)
+            self.load = gui.add_upload_button(
+                "Load pose (JSON)", mime_type="application/json", hint="A pose file or /fk body"
+            )
+            self.load.on_upload(self._on_load)
+
+        groups: dict[str, list] = {}
+        for p in PARAMETERS:
+            groups.setdefault(p.group, []).append(p)
+        for group, params in groups.items():
+            with gui.add_folder(GROUP_TITLES[group], expand_by_default=True):
+                for p in params:
+                    self.sliders[p.name] = self._add_slider(gui, p, theta[INDEX[p.name]])
+                if group == "wrist position":
+                    self.position_box = gui.add_vector3(
+                        "x y z (any)",
+                        tuple(float(v) for v in theta[:3]),
+                        step=POSITION_STEP,
+                        hint="Wrist position in mm, any value (the sliders cover a working range)",
+                    )
+                    self.position_box.on_update(self._on_position_box)
+                finger = p.name[-1]
+                if finger in COUPLED_FINGERS:
+                    pip = theta[INDEX[f"pip_{finger}"]]
+                    self.dip_boxes[finger] = gui.add_number(
+                        f"dip_{finger} = 2/3 pip",
+                        float(dip_from_pip(pip)),
+                        disabled=True,
+                        hint="Derived: the DIP follows 2/3 of the PIP (not a parameter)",
+                    )
+
+        with gui.add_folder("Pose as POST /fk body", expand_by_default=False):
+            self.body = gui.add_text(
+                "JSON",
+                pose_text(theta),
+                multiline=True,
+                hint="Copy this as the body of POST /fk; paste a body here to apply it",
+            )
+            self.body.on_update(self._on_body_edit)
+
+        store.subscribe(self._on_pose)
+
+    # -- building -------------------------------------------------------------------------
+    def _add_slider(self, gui: viser.GuiApi, p, value: float) -> viser.GuiSliderHandle:
+        if p.unit == "mm":
+            lo, hi = POSITION_RANGES[p.name]
+            lo, hi = min(lo, value), max(hi, value)
+            step = POSITION_STEP
+        else:
+            lo, hi, step = p.min, p.max, ANGLE_STEP
+        slider = gui.add_slider(
+            p.name,
+            min=float(lo),
+            max=float(hi),
+            step=step,
+            initial_value=float(value),
+            hint=f"{p.meaning}, {p.range_text}",
+        )
+
+        def on_update(event: viser.GuiEvent, name: str = p.name) -> None:
+            if event.client is None:
+                return  # set by the server from the store: nothing new
+            self.store.set_values({name: float(event.target.value)}, "slider")
+
+        slider.on_update(on_update)
+        return slider
+
+    # -- store -> widgets -----------------------------------------------------------------
+    def _on_pose(self, theta: np.ndarray, source: str) -> None:
+        for name, slider in self.sliders.items():
+            v = float(theta[INDEX[name]])
+            if name in POSITION_RANGES and not (slider.min <= v <= slider.max):
+                slider.min, slider.max = min(slider.min, v), max(slider.max, v)
+            slider.value = v
+        self.position_box.value = tuple(float(v) for v in theta[:3])
+        for finger, box in self.dip_boxes.items():
+            box.value = round(float(dip_from_pip(theta[INDEX[f"pip_{finger}"]])), 3)
+        self.body.value = pose_text(theta)
+
+    # -- widgets -> store -----------------------------------------------------------------
+    def _on_position_box(self, event: viser.GuiEvent) -> None:
+        if event.client is None:
+            return
+        x, y, z = (float(v) for v in event.target.value)
+        try:
+            self.store.set_values({"x": x, "y": y, "z": z}, "position box")
+        except ParameterError as exc:
+            self._notify(event.client, "Position not applied", str(exc))
+
+    def _on_preset(self, event: viser.GuiEvent) -> None:
+        self.store.set(preset_theta(event.target.value, self.store.theta), "preset")
+
+    def _on_save(self, event: viser.GuiEvent) -> None:
+        if event.client is None:
+            return
+        data = json.dumps(pose_document(self.store.theta), indent=2).encode()
+        event.client.send_file_download("pose.json", data, save_immediately=True)
+
+    def _on_load(self, event: viser.GuiEvent) -> None:
+        upload = event.target.value
+        try:
+            theta = parse_pose_document(upload.content)
+        except ValueError as exc:
+            self._notify(event.client, f"Pose file {upload.name!r} not loaded", str(exc))
+            return
+        self.store.set(theta, "file")
+
+    def _on_body_edit(self, event: viser.GuiEvent) -> None:
+        if event.client is None:
+            return  # our own update of the text
+        try:
+            theta = parse_pose_document(event.target.value)
+        except ValueError as exc:
+            self._notify(event.client, "Pose JSON not applied", str(exc))
+            return
+        self.store.set(theta, "text")

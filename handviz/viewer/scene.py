@@ -1,0 +1,320 @@
+"""Scene drawing in the world frame of the spec (x right, +y up, z towards the camera; mm).
+
+The hand is drawn as two batched meshes (one unit cylinder and one unit box, instanced per
+primitive with per-axis scales), so a new pose is one update of positions and orientations per
+node rather than 16 node updates. The depth frame's points are one point cloud node whose
+arrays are replaced in place. Every update is grouped with ``server.atomic()`` and sent at once
+with ``server.flush()`` (otherwise viser waits for its 1/60 s window).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Sequence
+
+import numpy as np
+import trimesh
+import viser
+from scipy.spatial.transform import Rotation
+
+from handviz.model import HandModel
+from handviz.model.geometry import FINGER_JOINTS, JOINT_NAMES, SEGMENT_NAMES
+from handviz.model.mesh import part_colour
+from handviz.model.parameters import FINGERS
+
+GHOST_COLOUR = (190, 200, 215)
+#: Rotation from the camera frame (x right, y down, z forward) to the world frame: 180 deg about x.
+CAMERA_TO_WORLD_WXYZ = (0.0, 1.0, 0.0, 0.0)
+
+
+def wxyz_from_matrices(rot: np.ndarray) -> np.ndarray:
+    """Unit quaternions (N, 4), scalar first, of rotation matrices (N, 3, 3)."""
+    xyzw = Rotation.from_matrix(rot).as_quat()
+    return np.ascontiguousarray(np.roll(xyzw, 1, axis=-1))
+
+
+def joint_segments() -> list[str]:
+    """For each joint, the segment whose frame it turns with (its local joint frame).
+
+    The MCP turns the proximal phalanx, the PIP the middle one, the DIP and the tip belong to
+    the distal one; the wrist is the palm's frame.
+    """
+    out = {"wrist": "palm"}
+    for f in FINGERS:
+        names = FINGER_JOINTS[f]
+        segs = ("proximal", "distal") if f == "T" else ("proximal", "middle", "distal")
+        for k, joint in enumerate(names):
+            out[f"{f}_{joint}"] = f"{f}_{segs[min(k, len(segs) - 1)]}"
+    return [out[j] for j in JOINT_NAMES]
+
+
+_JOINT_SEGMENT_INDEX = np.array([SEGMENT_NAMES.index(s) for s in joint_segments()])
+
+
+class HandDrawing:
+    """The posed cylinder-cuboid hand as two batched-mesh nodes under ``name``."""
+
+    def __init__(
+        self,
+        scene: viser.SceneApi,
+        name: str,
+        model: HandModel,
+        colour: tuple[int, int, int] | None = None,
+        opacity: float | None = None,
+        visible: bool = True,
+    ):
+        self.name = name
+        prims = model.primitives()
+        self._groups = []
+        unit = {
+            "cylinder": trimesh.creation.cylinder(radius=1.0, height=1.0, sections=32),
+            "box": trimesh.creation.box(extents=(1.0, 1.0, 1.0)),
+        }
+        for kind in ("box", "cylinder"):
+            idx = [i for i, p in enumerate(prims) if p.kind == kind]
+            segs = np.array([SEGMENT_NAMES.index(prims[i].segment) for i in idx])
+            rest = np.stack([prims[i].rest_transform for i in idx])
+            if kind == "cylinder":
+                scales = np.array([(p.dimensions[0],) * 2 + (p.dimensions[1],) for p in prims])
+                scales = scales[idx]
+            else:
+                scales = np.array([prims[i].dimensions for i in idx])
+            colours = np.array(
+                [colour or part_colour(prims[i].segment)[:3] for i in idx], dtype=np.uint8
+            )
+            handle = scene.add_batched_meshes_simple(
+                f"{name}/{kind}s",
+                unit[kind].vertices,
+                unit[kind].faces,
+                batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(idx), 1)),
+                batched_positions=np.zeros((len(idx), 3)),
+                batched_scales=scales,
+                batched_colors=colours,
+                opacity=opacity,
+                lod="off",
+                cast_shadow=False,
+                receive_shadow=False,
+                flat_shading=kind == "box",
+                visible=visible,
+            )
+            self._groups.append((handle, segs, rest))
+
+    def placements(self, frames: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(wxyz, position) of every instance, per node, for segment frames (15, 4, 4)."""
+        out = []
+        for _, segs, rest in self._groups:
+            tf = frames[segs] @ rest
+            out.append((wxyz_from_matrices(tf[:, :3, :3]), tf[:, :3, 3].copy()))
+        return out
+
+    def update(self, frames: np.ndarray) -> None:
+        for (handle, _, _), (wxyz, pos) in zip(self._groups, self.placements(frames), strict=True):
+            handle.batched_wxyzs = wxyz
+            handle.batched_positions = pos
+
+    @property
+    def visible(self) -> bool:
+        return self._groups[0][0].visible
+
+    @visible.setter
+    def visible(self, value: bool) -> None:
+        for handle, _, _ in self._groups:
+            handle.visible = value
+
+
+def distance_colours(distance_mm: np.ndarray, scale_mm: float) -> np.ndarray:
+    """Point colours (N, 3) uint8 for distances to the model: green at 0, yellow, red at scale."""
+    t = np.clip(np.abs(distance_mm) / max(scale_mm, 1e-6), 0.0, 1.0)
+    # piecewise: green (40, 170, 80) -> yellow (240, 200, 40) -> red (220, 40, 40)
+    lo = np.array([40.0, 170.0, 80.0])
+    mid = np.array([240.0, 200.0, 40.0])
+    hi = np.array([220.0, 40.0, 40.0])
+    a = np.clip(t * 2, 0, 1)[:, None]
+    b = np.clip(t * 2 - 1, 0, 1)[:, None]
+    rgb = np.where(t[:, None] < 0.5, lo + (mid - lo) * a, mid + (hi - mid) * b)
+    return rgb.astype(np.uint8)
+
+
+def depth_colours(points: np.ndarray) -> np.ndarray:
+    """Point colours by depth (world z): near points light blue, far ones dark blue."""
+    if len(points) == 0:
+        return np.zeros((0, 3), np.uint8)
+    z = points[:, 2]
+    lo, hi = float(z.min()), float(z.max())
+    t = (z - lo) / (hi - lo) if hi > lo else np.zeros_like(z)  # t = 1 nearest the camera
+    near = np.array([150.0, 210.0, 255.0])
+    far = np.array([20.0, 60.0, 150.0])
+    return (far + (near - far) * t[:, None]).astype(np.uint8)
+
+
+class SceneDrawing:
+    """Everything in the 3D view: the hand, the ghost, the points, the sensor, joint frames."""
+
+    CLOUD_APART_OFFSET = np.array([250.0, 0.0, 0.0])
+
+    def __init__(self, server: viser.ViserServer, model: HandModel):
+        self.server = server
+        self.model = model
+        self.lock = threading.RLock()
+        scene = server.scene
+        scene.set_up_direction("+y")
+        scene.add_grid(
+            "/grid",
+            width=1000.0,
+            height=1000.0,
+            plane="xz",
+            cell_size=50.0,
+            section_size=250.0,
+            position=(0.0, -150.0, 0.0),
+            fade_distance=3000.0,
+            infinite_grid=False,
+        )
+        self.hand = HandDrawing(scene, "/hand", model)
+        self.ghost = HandDrawing(
+            scene, "/ground_truth", model, colour=GHOST_COLOUR, opacity=0.35, visible=False
+        )
+        self.cloud = scene.add_point_cloud(
+            "/cloud",
+            points=np.zeros((1, 3), np.float32),
+            colors=np.zeros((1, 3), np.uint8),
+            point_size=2.5,
+            precision="float32",
+            point_shape="circle",
+            visible=False,
+        )
+        self._cloud_count = 0
+        self.cloud_apart = False
+        self.sensor = None
+        self.joint_axes = scene.add_batched_axes(
+            "/joint_frames",
+            batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(JOINT_NAMES), 1)),
+            batched_positions=np.zeros((len(JOINT_NAMES), 3)),
+            axes_length=14.0,
+            axes_radius=0.9,
+            visible=False,
+        )
+        self.labels = [
+            scene.add_label(f"/joint_labels/{name}", name, font_screen_scale=0.7, visible=False)
+            for name in JOINT_NAMES
+        ]
+        self.labels_visible = False
+        self.frames = model.forward(np.zeros(21)).frame_array
+        self.joints = model.forward(np.zeros(21)).joint_array
+        self.set_camera_home(np.zeros(3))
+
+    # -- camera and sensor ----------------------------------------------------------------
+    def set_camera_home(self, target: np.ndarray) -> None:
+        """Initial camera for new tabs: in front of and above ``target``, looking at it."""
+        target = np.asarray(target, dtype=float) + np.array([0.0, 90.0, 0.0])
+        cam = self.server.initial_camera
+        cam.near = 5.0
+        cam.far = 20000.0
+        cam.position = tuple(target + np.array([190.0, 110.0, 330.0]))
+        cam.look_at = tuple(target)
+
+    def show_sensor(self, width: int, height: int, fy: float) -> None:
+        """The sensor's frustum at the world origin (the camera centre), looking along -z."""
+        fov = 2.0 * np.arctan2(height / 2.0, fy)
+        with self.lock:
+            self.sensor = self.server.scene.add_camera_frustum(
+                "/sensor",
+                fov=float(fov),
+                aspect=width / height,
+                scale=60.0,
+                thickness=1.0,
+                color=(60, 60, 60),
+                wxyz=CAMERA_TO_WORLD_WXYZ,
+                position=(0.0, 0.0, 0.0),
+            )
+            self.server.scene.add_label("/sensor/label", "sensor", font_screen_scale=0.7)
+
+    # -- the posed hand -------------------------------------------------------------------
+    def show_pose(self, theta: np.ndarray) -> None:
+        """Move the hand (and joint frames and labels, where shown) to ``theta``; sent now."""
+        pose = self.model.forward(theta)
+        with self.lock:
+            self.frames, self.joints = pose.frame_array, pose.joint_array
+            with self.server.atomic():
+                self.hand.update(self.frames)
+                if self.joint_axes.visible:
+                    self._update_joint_frames()
+                if self.labels_visible:
+                    self._update_labels()
+            self.server.flush()
+
+    def show_ghost(self, theta: np.ndarray | None) -> None:
+        with self.lock:
+            with self.server.atomic():
+                if theta is None:
+                    self.ghost.visible = False
+                else:
+                    self.ghost.update(self.model.forward(theta, clamp=True).frame_array)
+                    self.ghost.visible = True
+            self.server.flush()
+
+    def set_joint_frames_visible(self, visible: bool) -> None:
+        with self.lock:
+            if visible:
+                self._update_joint_frames()
+            self.joint_axes.visible = visible
+            self.server.flush()
+
+    def set_labels_visible(self, visible: bool) -> None:
+        with self.lock:
+            self.labels_visible = visible
+            with self.server.atomic():
+                if visible:
+                    self._update_labels()
+                for label in self.labels:
+                    label.visible = visible
+            self.server.flush()
+
+    def _update_joint_frames(self) -> None:
+        f = self.frames[_JOINT_SEGMENT_INDEX]
+        self.joint_axes.batched_wxyzs = wxyz_from_matrices(f[:, :3, :3])
+        self.joint_axes.batched_positions = self.joints
+
+    def _update_labels(self) -> None:
+        for label, pos in zip(self.labels, self.joints, strict=True):
+            label.position = pos + np.array([0.0, 0.0, 12.0])
+
+    # -- the depth points -----------------------------------------------------------------
+    def show_points(self, points: np.ndarray, colours: np.ndarray | None = None) -> None:
+        """Replace the point cloud (world mm); colours by depth unless given."""
+        pts = np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 3)
+        cols = depth_colours(pts) if colours is None else np.asarray(colours, np.uint8)
+        with self.lock:
+            with self.server.atomic():
+                if len(pts) == 0:
+                    self.cloud.visible = False
+                else:
+                    # points and colours together: a changed count must change both at once
+                    self.cloud.points = pts
+                    self.cloud.colors = cols
+                    self.cloud.visible = True
+                self._cloud_count = len(pts)
+            self.server.flush()
+
+    def recolour_points(self, colours: np.ndarray) -> None:
+        with self.lock:
+            if len(colours) != self._cloud_count or self._cloud_count == 0:
+                return  # a newer frame arrived meanwhile
+            self.cloud.colors = np.asarray(colours, np.uint8)
+            self.server.flush()
+
+    def set_cloud_apart(self, apart: bool) -> None:
+        with self.lock:
+            self.cloud_apart = apart
+            self.cloud.position = tuple(self.CLOUD_APART_OFFSET if apart else np.zeros(3))
+            self.server.flush()
+
+    def set_point_size(self, size: float) -> None:
+        with self.lock:
+            self.cloud.point_size = float(size)
+            self.server.flush()
+
+
+def frame_line_points(points: Sequence[np.ndarray]) -> np.ndarray:
+    """Consecutive points as line segments (N-1, 2, 3)."""
+    p = np.asarray(points, dtype=float)
+    return np.stack([p[:-1], p[1:]], axis=1)

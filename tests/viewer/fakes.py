@@ -1,0 +1,160 @@
+"""Stand-ins for the depth and fitting capabilities, built from the model with numpy.
+
+They behave like the contracts the viewer is written against (a recording: len, [i], fps,
+theta, intrinsics; a frame: depth, intrinsics, timestamp, index, points(); a fit result:
+theta, joints, residual_mean_mm, ...), so the viewer's own logic can be tested on its own.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+
+from handviz import HandModel
+from handviz.viewer.backends import Backends
+
+
+@dataclass
+class Intrinsics:
+    fx: float = 588.0
+    fy: float = 587.1
+    cx: float = 320.0
+    cy: float = 240.0
+    width: int = 640
+    height: int = 480
+
+
+@dataclass
+class FakeFrame:
+    index: int
+    timestamp: float
+    theta: np.ndarray
+    cloud: np.ndarray
+    intrinsics: Intrinsics = field(default_factory=Intrinsics)
+
+    @property
+    def depth(self) -> np.ndarray:
+        return np.zeros((4, 4), np.uint16)
+
+    def points(self) -> np.ndarray:
+        return self.cloud
+
+
+def surface_points(model: HandModel, theta: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
+    pts, _ = trimesh.sample.sample_surface(model.mesh(theta), n, seed=seed)
+    return np.asarray(pts)
+
+
+class FakeRecording:
+    """Frames of a hand that bends its index finger, with ground truth."""
+
+    def __init__(self, model: HandModel, n_frames: int = 12, n_points: int = 600, fps=30.0):
+        self.fps = fps
+        self.intrinsics = Intrinsics()
+        theta = np.zeros((n_frames, 21))
+        theta[:, :3] = (10.0, -60.0, -500.0)
+        theta[:, 11] = np.linspace(0.0, 90.0, n_frames)  # pip_I
+        self.theta = theta
+        self._frames = [
+            FakeFrame(i, i / fps, theta[i], surface_points(model, theta[i], n_points, seed=i))
+            for i in range(n_frames)
+        ]
+        self.reads: list[int] = []
+
+    def __len__(self) -> int:
+        return len(self._frames)
+
+    def __getitem__(self, i: int) -> FakeFrame:
+        self.reads.append(i)
+        return self._frames[i]
+
+
+class FakeSourceError(RuntimeError):
+    pass
+
+
+class FailingSource:
+    """A live source that gives ``n_good`` frames, then fails like an unplugged sensor."""
+
+    fps = 30.0
+
+    def __init__(self, model: HandModel, n_good: int = 3):
+        self._rec = FakeRecording(model, n_frames=n_good, n_points=200)
+        self.intrinsics = self._rec.intrinsics
+        self._i = 0
+        self.closed = False
+
+    def read(self):
+        time.sleep(1 / self.fps)
+        if self._i >= len(self._rec):
+            raise FakeSourceError("sensor unplugged (USB error -4)")
+        frame = self._rec[self._i]
+        self._i += 1
+        return frame
+
+    def close(self):
+        self.closed = True
+
+
+@dataclass
+class FakeFitResult:
+    theta: np.ndarray
+    joints: np.ndarray
+    residual_mean_mm: float
+    residual_median_mm: float
+    time_ms: float
+    converged: bool
+
+
+class FakeFitter:
+    """Answers with the frame's ground truth after ``delay`` seconds; counts its calls.
+
+    ``gate`` (an Event) holds every fit until it is set, to test what happens meanwhile.
+    """
+
+    def __init__(self, model: HandModel, delay: float = 0.0):
+        self.model = model
+        self.delay = delay
+        self.calls: list[int] = []
+        self.concurrent = 0
+        self.max_concurrent = 0
+        self.gate = threading.Event()
+        self.gate.set()
+        self._lock = threading.Lock()
+
+    def __call__(self, points, model, depth=None, init=None) -> FakeFitResult:
+        with self._lock:
+            self.concurrent += 1
+            self.max_concurrent = max(self.max_concurrent, self.concurrent)
+        try:
+            self.calls.append(depth.index)
+            self.gate.wait(30)
+            time.sleep(self.delay)
+            theta = np.asarray(depth.theta, dtype=float)
+            return FakeFitResult(theta, model.forward(theta).joint_array, 1.5, 1.2, 5.0, True)
+        finally:
+            with self._lock:
+                self.concurrent -= 1
+
+
+def fake_backends(model: HandModel, recording=None, fitter=None, source=None) -> Backends:
+    b = Backends()
+    if recording is not None:
+
+        def open_recording(path: str):
+            if "missing" in path:
+                raise FileNotFoundError(f"no such recording: {path}")
+            return recording
+
+        b.open_recording = open_recording
+    if source is not None:
+        b.open_source = lambda name: source
+        b.source_error = FakeSourceError
+    if fitter is not None:
+        b.fit_frame = fitter
+    b.missing = {"api": "REST service: not wired in this test"}
+    return b

@@ -1,0 +1,103 @@
+"""One fit at a time: requests while a fit runs do not pile up."""
+
+import threading
+import time
+
+import numpy as np
+
+from handviz.viewer.fitting import FitJob, FitWorker, result_theta
+
+
+def _job(kind, i):
+    return FitJob(kind, i, np.zeros((10, 3)), None, None)
+
+
+class _Recorder:
+    def __init__(self):
+        self.gate = threading.Event()
+        self.started = threading.Event()
+        self.ran = []
+        self.done = []
+        self.failed = []
+
+    def run(self, job):
+        self.ran.append(job.frame_index)
+        self.started.set()
+        self.gate.wait(10)
+        if job.frame_index < 0:
+            raise RuntimeError("point cloud too small")
+        return job.frame_index
+
+    def on_done(self, job, result, ms):
+        self.done.append(result)
+
+    def on_fail(self, job, exc):
+        self.failed.append(str(exc))
+
+
+def test_fit_request_while_running_is_refused():
+    r = _Recorder()
+    worker = FitWorker(r.run, r.on_done, r.on_fail)
+    assert worker.submit(_job("fit", 1)) == "started"
+    assert r.started.wait(5)
+    for i in range(2, 12):
+        assert worker.submit(_job("fit", i)) == "busy"
+    r.gate.set()
+    assert worker.idle(5)
+    worker.stop()
+    assert r.ran == [1] and r.done == [1]
+
+
+def test_tracking_keeps_only_the_newest_waiting_frame():
+    r = _Recorder()
+    worker = FitWorker(r.run, r.on_done, r.on_fail)
+    assert worker.submit(_job("track", 0)) == "started"
+    assert r.started.wait(5)
+    assert worker.submit(_job("track", 1)) == "waiting"
+    outcomes = [worker.submit(_job("track", i)) for i in range(2, 30)]
+    assert set(outcomes) == {"replaced"}
+    # a manual fit is refused while tracking work is queued
+    assert worker.submit(_job("fit", 99)) == "busy"
+    r.gate.set()
+    assert worker.idle(5)
+    worker.stop()
+    assert r.ran == [0, 29]  # frames 1..28 were dropped, not queued
+    assert worker.dropped == 28
+
+
+def test_a_failing_fit_is_reported_and_the_worker_carries_on():
+    r = _Recorder()
+    r.gate.set()
+    worker = FitWorker(r.run, r.on_done, r.on_fail)
+    worker.submit(_job("fit", -1))
+    assert worker.idle(5)
+    assert worker.submit(_job("fit", 5)) == "started"
+    assert worker.idle(5)
+    worker.stop()
+    assert r.failed == ["point cloud too small"] and r.done == [5]
+
+
+def test_submitting_does_not_wait_for_the_running_fit():
+    r = _Recorder()
+    worker = FitWorker(r.run, r.on_done, r.on_fail)
+    worker.submit(_job("fit", 1))
+    assert r.started.wait(5)
+    t0 = time.perf_counter()
+    worker.submit(_job("fit", 2))
+    worker.submit(_job("track", 3))
+    assert time.perf_counter() - t0 < 0.5  # the GUI thread is never held by a fit
+    r.gate.set()
+    worker.stop()
+
+
+def test_result_theta_clamps_solver_overshoot_and_reads_mappings():
+    class R:
+        theta = np.zeros(21)
+
+    R.theta[11] = 120.0 + 1e-12
+    assert result_theta(R)[11] == 120.0
+
+    class M:
+        theta = {"pip_I": 45.0}
+
+    assert result_theta(M)[11] == 45.0
