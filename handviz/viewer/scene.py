@@ -51,6 +51,18 @@ def joint_segments() -> list[str]:
 _JOINT_SEGMENT_INDEX = np.array([SEGMENT_NAMES.index(s) for s in joint_segments()])
 
 
+def camera_view_of(points: np.ndarray, margin: float = 1.25) -> tuple[np.ndarray, np.ndarray]:
+    """(position, look_at) of a camera in front of, right of and above ``points`` seeing all."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre = (lo + hi) / 2
+    radius = max(float(np.linalg.norm(hi - lo)) / 2, 60.0)
+    direction = np.array([0.45, 0.3, 0.84])
+    direction /= np.linalg.norm(direction)
+    # a 75 degree field of view sees a sphere of this radius from radius / sin(37.5 deg)
+    return centre + direction * radius * margin / np.sin(np.deg2rad(37.5)), centre
+
+
 class HandDrawing:
     """The posed cylinder-cuboid hand as two batched-mesh nodes under ``name``."""
 

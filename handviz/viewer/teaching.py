@@ -21,7 +21,7 @@ import viser
 from handviz.model import HandModel
 from handviz.model.geometry import FINGER_JOINTS, FINGER_SEGMENTS, SEGMENT_NAMES
 from handviz.model.kinematics import Factor, rot_x, rot_y, rot_z
-from handviz.viewer.scene import HandDrawing, wxyz_from_matrices
+from handviz.viewer.scene import HandDrawing, camera_view_of, wxyz_from_matrices
 
 FINGER_TITLES = {"T": "thumb", "I": "index", "M": "middle", "R": "ring", "L": "little"}
 PATH_SAMPLES = 16  # line segments drawn per factor (arcs for rotations)
@@ -205,6 +205,10 @@ class TeachingPanel:
             "Show in scene", False, hint="Turned on by any change of segment, point or step"
         )
         self.show_rest = gui.add_checkbox("Show rest-pose hand", True)
+        self.look = gui.add_button(
+            "Look at the whole path", hint="Move this tab's camera to see rest, path and pose"
+        )
+        self.look.on_click(self._on_look)
         self.text = gui.add_markdown("")
         with gui.add_folder("All factor matrices", expand_by_default=False):
             self.matrices = gui.add_markdown("")
@@ -261,6 +265,24 @@ class TeachingPanel:
         if point is not None and point in self._points:
             self._point_name = point
         self.refresh()
+
+    def view_points(self) -> np.ndarray:
+        """What the camera should see: the rest hand, every placement, the posed hand."""
+        with self._lock:
+            steps = self._steps
+        rest = np.array(list(self.model.rest_joints().values()))
+        posed = self.model.forward(self.store.theta).joint_array
+        return np.concatenate([rest, posed, [s.point for s in steps]])
+
+    def _on_look(self, event) -> None:
+        if event.client is None:
+            return
+        if not self.show.value:
+            self.show.value = True
+        position, look_at = camera_view_of(self.view_points())
+        with event.client.atomic():
+            event.client.camera.position = position
+            event.client.camera.look_at = look_at
 
     def _nudge(self, delta: int) -> None:
         if not self.show.value:

@@ -1,0 +1,148 @@
+"""Headless Chromium (Debian's, /usr/bin/chromium) driven by Playwright, and page helpers.
+
+Software WebGL renders a few frames a second here, so the pages are small and the scenes light.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+
+CHROMIUM = Path("/usr/bin/chromium")
+ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+HAND_RECEIVED = (
+    "() => window.__viserMutable && window.__viserMutable.nodeRefFromName['/hand/cylinders']"
+)
+VIEWPORT = {"width": 900, "height": 640}
+
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        if "tests/browser/" in str(item.fspath):
+            item.add_marker(pytest.mark.browser)
+
+
+@pytest.fixture(scope="module")
+def browser_context():
+    playwright_api = pytest.importorskip("playwright.sync_api")
+    if not CHROMIUM.exists():
+        pytest.skip("browser tests need /usr/bin/chromium (scripts/ensure-chromium.sh)")
+    profile = tempfile.mkdtemp(prefix="handviz-chromium-")
+    with playwright_api.sync_playwright() as p:
+        context = p.chromium.launch_persistent_context(
+            profile,
+            executable_path=str(CHROMIUM),
+            headless=True,
+            args=ARGS,
+            viewport=VIEWPORT,
+            accept_downloads=True,
+        )
+        context.set_default_timeout(20_000)
+        yield context
+        context.close()
+    shutil.rmtree(profile, ignore_errors=True)
+
+
+def open_viewer(context, url: str, viewport: dict | None = None, scene: bool = True):
+    """A new tab on the viewer: connected, the GUI there; with ``scene`` also the 3D scene
+    received and the WebGL notice closed."""
+    page = context.new_page()
+    if viewport:
+        page.set_viewport_size(viewport)
+    page.goto(url)
+    wait_ready(page, scene)
+    return page
+
+
+def wait_ready(page, scene: bool = True) -> None:
+    page.wait_for_function("() => !document.body.innerText.includes('Connecting...')")
+    page.get_by_role("tab", name="Pose").wait_for()
+    if scene:
+        page.wait_for_function(HAND_RECEIVED)
+        close_notification(page, "Software WebGL rendering detected", wait=2.0)
+
+
+_CLOSE_NOTIFICATIONS = """(text) => {
+  let n = 0;
+  for (const root of document.querySelectorAll('.mantine-Notification-root')) {
+    if (!root.innerText.includes(text)) continue;
+    const button = root.querySelector('button');
+    if (button) { button.click(); n += 1; }
+  }
+  return n;
+}"""
+
+
+def close_notification(page, text: str, wait: float = 0.0) -> bool:
+    """Close the notifications containing ``text`` (waiting up to ``wait`` s for one).
+
+    A click from script: Playwright's own click waits for the sliding notification to stand
+    still, which takes seconds at software-WebGL frame rates.
+    """
+    end = time.monotonic() + wait
+    while True:
+        if page.evaluate(_CLOSE_NOTIFICATIONS, text):
+            return True
+        if time.monotonic() >= end:
+            return False
+        time.sleep(0.1)
+
+
+def label_for(page, label: str) -> str:
+    """The id of the input labelled exactly ``label``."""
+    exact = re.compile(f"^{re.escape(label)}$")
+    return page.locator("label", has_text=exact).first.get_attribute("for")
+
+
+def slider_thumb(page, label: str):
+    """The ``[role=slider]`` thumb of the viser slider labelled ``label``."""
+    return page.locator(f'[id="{label_for(page, label)}"] [role=slider]')
+
+
+_SLIDERS = """() => {
+  const out = {};
+  for (const label of document.querySelectorAll('label')) {
+    const id = label.getAttribute('for');
+    if (!id) continue;
+    const root = document.getElementById(id);
+    const thumb = root && root.querySelector('[role=slider]');
+    if (!thumb) continue;
+    out[label.innerText.trim()] = ['aria-valuemin', 'aria-valuemax', 'aria-valuenow'].map(
+      a => parseFloat(thumb.getAttribute(a)));
+  }
+  return out;
+}"""
+
+
+def sliders(page) -> dict[str, tuple[float, float, float]]:
+    """Every slider on the page: label -> (min, max, value), read in one go."""
+    return {k: tuple(v) for k, v in page.evaluate(_SLIDERS).items()}
+
+
+def slider_number_box(page, label: str):
+    """The number box beside a slider (in the same row)."""
+    row = page.locator(f'[id="{label_for(page, label)}"]').locator("xpath=../..")
+    return row.locator("input.mantine-NumberInput-input")
+
+
+def wait_until(pred, timeout: float = 15.0, step: float = 0.05) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(step)
+    return bool(pred())
