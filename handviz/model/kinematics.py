@@ -214,6 +214,8 @@ class _ChainConstants:
     lengths: np.ndarray  # (5, 3) phalanx lengths; the thumb's third is 0
     rest_joints: np.ndarray  # (20, 3) in JOINT_NAMES order
     joint_segment: np.ndarray  # (20,) index into SEGMENT_NAMES of the segment carrying the joint
+    rest_joints_h: np.ndarray  # (20, 4, 1) homogeneous rest joints
+    centres: np.ndarray  # (14, 3) rotation centres: j of 5 fingers, m of 5, q of I, M, R, L
 
 
 def chain_constants(geometry: HandGeometry) -> _ChainConstants:
@@ -229,13 +231,19 @@ def chain_constants(geometry: HandGeometry) -> _ChainConstants:
         seg_of[f"{f}_{n[1]}"] = f"{f}_distal" if f == "T" else f"{f}_middle"
         for name in n[2:]:
             seg_of[f"{f}_{name}"] = f"{f}_distal"
+    j = np.array([rest[f"{f}_mcp"] for f in FINGERS])
+    m = np.array([rest[f"{f}_{FINGER_JOINTS[f][1]}"] for f in FINGERS])
+    q = np.array([rest[f"{f}_dip"] for f in FINGERS[1:]])
+    rest_joints = np.array([rest[name] for name in JOINT_NAMES])
     return _ChainConstants(
-        j=np.array([rest[f"{f}_mcp"] for f in FINGERS]),
-        m=np.array([rest[f"{f}_{FINGER_JOINTS[f][1]}"] for f in FINGERS]),
-        q=np.array([rest[f"{f}_dip"] for f in FINGERS[1:]]),
+        j=j,
+        m=m,
+        q=q,
         lengths=lengths,
-        rest_joints=np.array([rest[name] for name in JOINT_NAMES]),
+        rest_joints=rest_joints,
         joint_segment=np.array([SEGMENT_NAMES.index(seg_of[name]) for name in JOINT_NAMES]),
+        rest_joints_h=np.concatenate([rest_joints, np.ones((20, 1))], axis=1)[:, :, None],
+        centres=np.concatenate([j, m, q]),
     )
 
 
@@ -270,41 +278,36 @@ _AXIS_SLOTS = {
 }
 
 
-def _slots(which: int) -> tuple[np.ndarray, np.ndarray]:
-    flat, src = [], []
+def _entry_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Where cos, sin and -sin of each elementary angle go in the flat (22 * 9) stack."""
+    flat, source, sign, ones = [], [], [], []
     for e, axis in enumerate(_ELEM_AXES):
-        for slot in _AXIS_SLOTS[axis][which : which + (2 if which == 0 else 1)]:
-            flat.append(e * 9 + slot[0] * 3 + slot[1])
-            src.append(e)
-    return np.array(flat), np.array(src)
+        c1, c2, s_pos, s_neg, one = _AXIS_SLOTS[axis]
+        for (row, col), src, sgn in (
+            (c1, e, 1),
+            (c2, e, 1),
+            (s_pos, 22 + e, 1),
+            (s_neg, 22 + e, -1),
+        ):
+            flat.append(e * 9 + row * 3 + col)
+            source.append(src)  # index into [cos(22), sin(22)]
+            sign.append(sgn)
+        ones.append(e * 9 + one[0] * 3 + one[1])
+    return np.array(flat), np.array(source), np.array(sign, dtype=float), np.array(ones)
 
 
-_COS_FLAT, _COS_SRC = _slots(0)
-_SIN_FLAT, _SIN_SRC = _slots(2)
-_NSIN_FLAT, _NSIN_SRC = _slots(3)
-_ONE_FLAT = np.array(
-    [e * 9 + _AXIS_SLOTS[a][4][0] * 3 + _AXIS_SLOTS[a][4][1] for e, a in enumerate(_ELEM_AXES)]
-)
+_ENTRY_FLAT, _ENTRY_SOURCE, _ENTRY_SIGN, _ONE_FLAT = _entry_tables()
 
 
 def elementary_rotations(thetas: np.ndarray) -> np.ndarray:
     """The 22 elementary 3x3 rotations of (N, 21) poses: (N, 22, 3, 3)."""
     n = thetas.shape[0]
     ang = thetas[:, _ELEM_SOURCE] * _ELEM_FACTOR
-    c, s = np.cos(ang), np.sin(ang)
+    cos_sin = np.concatenate([np.cos(ang), np.sin(ang)], axis=1)
     e = np.zeros((n, 22 * 9))
     e[:, _ONE_FLAT] = 1.0
-    e[:, _COS_FLAT] = c[:, _COS_SRC]
-    e[:, _SIN_FLAT] = s[:, _SIN_SRC]
-    e[:, _NSIN_FLAT] = -s[:, _NSIN_SRC]
+    e[:, _ENTRY_FLAT] = cos_sin[:, _ENTRY_SOURCE] * _ENTRY_SIGN
     return e.reshape(n, 22, 3, 3)
-
-
-def _about(parent_r, parent_t, local_r, centre):
-    """parent . Tr(centre) . local_r . Tr(-centre), as rotation and translation."""
-    rot = parent_r @ local_r
-    t = parent_t + ((parent_r - rot) @ centre[..., None])[..., 0]
-    return rot, t
 
 
 # palm, T_proximal, T_distal (the thumb's second level), then proximal, middle, distal of I..L
@@ -315,31 +318,32 @@ def segment_frames(thetas: np.ndarray, k: _ChainConstants) -> np.ndarray:
     """World frame of every segment, (N, 15, 4, 4) in ``SEGMENT_NAMES`` order.
 
     Batched over poses and fingers. Because each finger's joints lie on one line parallel to y,
-    the seed's products regroup into a rotation about each joint's rest position: for example
-    T4 T2 T3 T1 = Tr(j) R1 Tr(-j) and T1^-1 P3 P2 P1 = Tr(m) Rx(pip) Tr(-m). Each level of the
-    tree is then one rotation [R | c - R c] composed onto its parent.
+    the seed's products regroup into one rotation about each joint's rest position c,
+    Tr(c) R Tr(-c) = [R | c - R c]: T4 T2 T3 T1 = Tr(j) R1 Tr(-j) for the proximal phalanx,
+    T1^-1 P3 P2 P1 = Tr(m) Rx(pip) Tr(-m) for the middle one, and so on. The tree is then three
+    levels of 4x4 products onto the palm frame G = T8 T5 T6 T7.
     """
     n = thetas.shape[0]
     e = elementary_rotations(thetas)
-    rg = e[:, 0] @ e[:, 1] @ e[:, 2]  # T5 T6 T7
-    t0 = thetas[:, None, :3]
-    prox_r, prox_t = _about(rg[:, None], t0, e[:, 3:8] @ e[:, 8:13], k.j)  # T2 T3 about j
-    mid_r, mid_t = _about(prox_r, prox_t, e[:, 13:18], k.m)  # P2 about m
-    dist_r, dist_t = _about(mid_r[:, 1:], mid_t[:, 1:], e[:, 18:22], k.q)  # N2 about q
-    # level-major (palm, 5 proximal, 5 second, 4 distal), then into SEGMENT_NAMES order
-    rot = np.concatenate([rg[:, None], prox_r, mid_r, dist_r], axis=1)[:, _LEVEL_TO_SEGMENT]
-    trans = np.concatenate([t0, prox_t, mid_t, dist_t], axis=1)[:, _LEVEL_TO_SEGMENT]
-    out = np.zeros((n, 15, 4, 4))
-    out[..., :3, :3] = rot
-    out[..., :3, 3] = trans
-    out[..., 3, 3] = 1.0
-    return out
+    # local rotations: R1 = T2 T3 of the 5 fingers, P2 of the 5, N2 of I, M, R, L
+    local_r = np.concatenate([e[:, 3:8] @ e[:, 8:13], e[:, 13:22]], axis=1)
+    local = np.zeros((n, 14, 4, 4))
+    local[..., :3, :3] = local_r
+    local[..., :3, 3] = k.centres - (local_r @ k.centres[:, :, None])[..., 0]
+    local[..., 3, 3] = 1.0
+    g = np.zeros((n, 1, 4, 4))
+    g[:, 0, :3, :3] = e[:, 0] @ e[:, 1] @ e[:, 2]  # T5 T6 T7
+    g[:, 0, :3, 3] = thetas[:, :3]  # T8
+    g[:, 0, 3, 3] = 1.0
+    proximal = g @ local[:, 0:5]
+    second = proximal @ local[:, 5:10]  # middle phalanges, and the thumb's distal
+    distal = second[:, 1:] @ local[:, 10:14]
+    return np.concatenate([g, proximal, second, distal], axis=1)[:, _LEVEL_TO_SEGMENT]
 
 
 def joints_from_frames(frames: np.ndarray, k: _ChainConstants) -> np.ndarray:
     """Joint positions (N, 20, 3) from segment frames (N, 15, 4, 4)."""
-    f = frames[:, k.joint_segment]
-    return (f[..., :3, :3] @ k.rest_joints[..., None])[..., 0] + f[..., :3, 3]
+    return (frames[:, k.joint_segment, :3] @ k.rest_joints_h)[..., 0]
 
 
 _CHUNK = 2048
