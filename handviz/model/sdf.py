@@ -22,6 +22,24 @@ from handviz.model.geometry import SEGMENT_NAMES, Primitive
 _TINY = 1e-12
 
 
+def box_distance(p: np.ndarray, extents: np.ndarray) -> np.ndarray:
+    """Signed distance only (no gradient) of local points (..., 3) to a box; see :func:`box_sdf`."""
+    q = np.abs(p) - 0.5 * np.asarray(extents)
+    outside = np.maximum(q, 0.0)
+    return np.sqrt((outside * outside).sum(-1)) + np.minimum(q.max(-1), 0.0)
+
+
+def cylinder_distance(
+    p: np.ndarray, radius: np.ndarray | float, height: np.ndarray | float
+) -> np.ndarray:
+    """Signed distance only of local points to a capped cylinder; see :func:`cylinder_sdf`."""
+    d_rad = np.sqrt(p[..., 0] ** 2 + p[..., 1] ** 2) - radius
+    d_ax = np.abs(p[..., 2]) - 0.5 * np.asarray(height)
+    o_rad = np.maximum(d_rad, 0.0)
+    o_ax = np.maximum(d_ax, 0.0)
+    return np.sqrt(o_rad * o_rad + o_ax * o_ax) + np.minimum(np.maximum(d_rad, d_ax), 0.0)
+
+
 def box_sdf(p: np.ndarray, extents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Signed distance (...,) and unit gradient (..., 3) of local points ``p`` (..., 3) to a box.
 

@@ -7,7 +7,14 @@ import pytest
 import trimesh
 
 from handviz.model.mesh import posed_parts
-from handviz.model.sdf import PrimitiveSet, box_sdf, cylinder_sdf, signed_distance
+from handviz.model.sdf import (
+    PrimitiveSet,
+    box_distance,
+    box_sdf,
+    cylinder_distance,
+    cylinder_sdf,
+    signed_distance,
+)
 from tests.conftest import random_poses
 
 
@@ -42,6 +49,7 @@ def test_box_matches_trimesh():
     pts = _query_points(mesh, 300, rng)
     d, grad = box_sdf(pts, extents)
     np.testing.assert_allclose(d, trimesh_signed_distance(mesh, pts), atol=1e-9)
+    np.testing.assert_allclose(box_distance(pts, extents), d, atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(grad, axis=-1), 1.0, atol=1e-9)
 
 
@@ -54,6 +62,7 @@ def test_cylinder_matches_trimesh():
     d, grad = cylinder_sdf(pts, radius, height)
     tol = radius * (1 - np.cos(np.pi / sections)) + 1e-9
     np.testing.assert_allclose(d, trimesh_signed_distance(mesh, pts), atol=tol)
+    np.testing.assert_allclose(cylinder_distance(pts, radius, height), d, atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(grad, axis=-1), 1.0, atol=1e-9)
 
 

@@ -1,0 +1,65 @@
+"""The energy terms of fitting, one module each, and their sum.
+
+Each term has ``evaluate(batch, jacobian) -> Rows`` for a
+:class:`~handviz.fitting.kinematics.PoseBatch` of M poses: residuals (M, R) and, if asked, their
+linearisation (moment rows against the segments' Jacobian tables, or direct Jacobian rows). A
+term's weight and robust loss are folded into its residuals, so the energy of a pose is the sum
+of the squares of all of them (htrack's tracker/Energy pattern: one term a file, one sum).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from handviz.fitting.energies.collision import Collision
+from handviz.fitting.energies.data_to_model import DataToModel
+from handviz.fitting.energies.model_to_data import ModelToData
+from handviz.fitting.energies.temporal import Temporal
+from handviz.fitting.kinematics import ModelData, PoseBatch, Rows
+
+__all__ = ["Collision", "DataToModel", "Energy", "ModelToData", "Temporal"]
+
+
+class Energy:
+    """The sum of energy terms for one model: residuals and Jacobians of M poses at once."""
+
+    def __init__(self, data: ModelData, terms: list):
+        self.data = data
+        self.terms = list(terms)
+
+    def _rows(self, thetas: np.ndarray, jacobian: bool) -> tuple[PoseBatch, list[Rows]]:
+        batch = PoseBatch.compute(self.data, thetas)
+        return batch, [term.evaluate(batch, jacobian) for term in self.terms]
+
+    def residuals(self, thetas: np.ndarray) -> np.ndarray:
+        """(M, R) all residuals of M poses (weights and robust losses folded in)."""
+        _, rows = self._rows(np.atleast_2d(thetas), False)
+        return np.concatenate([p.r for p in rows], axis=1)
+
+    def cost(self, thetas: np.ndarray) -> np.ndarray:
+        """(M,) the energy of each pose: the sum of squared residuals."""
+        r = self.residuals(thetas)
+        return (r * r).sum(axis=1)
+
+    def linearize(self, thetas: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Residuals (M, R), J^T J (M, 21, 21) and J^T r (M, 21): what Gauss-Newton needs."""
+        batch, rows = self._rows(np.atleast_2d(thetas), True)
+        r = np.concatenate([p.r for p in rows], axis=1)
+        hess = np.zeros((batch.size, 21, 21))
+        grad = np.zeros((batch.size, 21))
+        for p in rows:
+            h, g = p.normal_equations(batch.tables)
+            hess += h
+            grad += g
+        return r, hess, grad
+
+    def jacobian(self, thetas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Residuals (M, R) and the full Jacobian (M, R, 21) (for checks and other solvers)."""
+        batch, rows = self._rows(np.atleast_2d(thetas), True)
+        r = np.concatenate([p.r for p in rows], axis=1)
+        return r, np.concatenate([p.jacobian(batch.tables) for p in rows], axis=1)
+
+    def breakdown(self, theta: np.ndarray) -> dict[str, float]:
+        """Each term's share of the energy of one pose (for diagnostics)."""
+        _, rows = self._rows(np.atleast_2d(theta), False)
+        return {t.name: float((p.r**2).sum()) for t, p in zip(self.terms, rows, strict=True)}

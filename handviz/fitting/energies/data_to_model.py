@@ -1,0 +1,73 @@
+"""Data-to-model: every observed point's signed distance to the nearest primitive surface.
+
+The distance is the exact one of capped cylinders and boxes in their local frames
+(:mod:`handviz.model.sdf`), the minimum over the 16 primitives, under a Huber loss. Its
+derivative for a pose parameter is minus the surface normal dotted with the velocity the
+parameter gives the primitive at the point (a rigid motion moves the distance by -n . v).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from handviz.fitting.energies.robust import huber
+from handviz.fitting.kinematics import PoseBatch, Rows, moments
+from handviz.model.sdf import box_distance, box_sdf, cylinder_distance, cylinder_sdf
+
+
+def local_points(points: np.ndarray, transforms: np.ndarray) -> np.ndarray:
+    """(M, K, P, 3): points (P, 3) in each of the K posed primitive frames of M poses."""
+    rot = transforms[:, :, :3, :3]
+    trans = transforms[:, :, None, :3, 3]
+    # R^T (p - t) as row vectors is (p - t) R, one matmul per primitive and pose
+    return (points[None, None] - trans) @ rot
+
+
+def distances(batch: PoseBatch, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Distances (M, K, P) to every primitive, the nearest primitive (M, P), the local points."""
+    prims = batch.data.primitives
+    nb = prims.n_boxes
+    local = local_points(points, batch.transforms)
+    d = np.empty(local.shape[:3])
+    d[:, :nb] = box_distance(local[:, :nb], prims.dims[:nb, None, :])
+    d[:, nb:] = cylinder_distance(local[:, nb:], prims.dims[nb:, 0, None], prims.dims[nb:, 1, None])
+    return d, np.argmin(d, axis=1), local
+
+
+def nearest_distance(batch: PoseBatch, points: np.ndarray) -> np.ndarray:
+    """(M, P) signed distance of each point to the posed model (the union of the primitives)."""
+    d, _, _ = distances(batch, points)
+    return d.min(axis=1)
+
+
+class DataToModel:
+    """sum_i huber(d_i) / P over the points of the frame's subset."""
+
+    name = "data_to_model"
+
+    def __init__(self, points: np.ndarray, huber_mm: float = 4.0, weight: float = 1.0):
+        self.points = np.asarray(points, dtype=float)
+        self.huber_mm = huber_mm
+        self.scale = np.sqrt(weight / len(self.points))
+
+    def evaluate(self, batch: PoseBatch, jacobian: bool) -> Rows:
+        d_all, nearest, local = distances(batch, self.points)
+        m, p = nearest.shape
+        mi, pi = np.arange(m)[:, None], np.arange(p)[None, :]
+        d = d_all[mi, nearest, pi]
+        r, slope = huber(d, self.huber_mm)
+        if not jacobian:
+            return Rows(r * self.scale)
+        prims = batch.data.primitives
+        # the gradient at the nearest primitive only: both formulas on (M, P), then pick
+        loc = local[mi, nearest, pi]  # (M, P, 3)
+        dims = prims.dims[nearest]  # (M, P, 3)
+        _, g_box = box_sdf(loc, dims)
+        _, g_cyl = cylinder_sdf(loc, dims[..., 0], dims[..., 1])
+        g_local = np.where(prims.box[nearest][..., None], g_box, g_cyl)
+        rot = batch.transforms[mi, nearest, :3, :3]  # (M, P, 3, 3)
+        normal = (rot @ g_local[..., None])[..., 0]
+        # d(distance) = -normal . velocity of the primitive at the point
+        q = moments(np.broadcast_to(self.points, normal.shape), normal)
+        q *= (-slope * self.scale)[..., None]
+        return Rows(r * self.scale, q, prims.segment[nearest])

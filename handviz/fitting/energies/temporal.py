@@ -1,0 +1,35 @@
+"""Temporal smoothness: stay near the previous pose and keep its velocity.
+
+Residuals sqrt(w_p) (theta - theta_prev) and sqrt(w_v) (theta - 2 theta_prev + theta_before),
+per parameter in its own unit (mm or degrees); the Jacobian is a constant diagonal.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from handviz.fitting.kinematics import PoseBatch, Rows
+
+
+class Temporal:
+    name = "temporal"
+
+    def __init__(
+        self,
+        previous: np.ndarray,
+        before: np.ndarray | None = None,
+        pose_weight: float = 0.002,
+        velocity_weight: float = 0.002,
+    ):
+        self.previous = np.asarray(previous, dtype=float)
+        targets, weights = [self.previous], [pose_weight]
+        if before is not None and velocity_weight > 0:
+            targets.append(2.0 * self.previous - np.asarray(before, dtype=float))
+            weights.append(velocity_weight)
+        self.targets = np.stack(targets)  # (T, 21)
+        self.roots = np.sqrt(np.array(weights))[:, None]  # (T, 1)
+        self._rows = (np.eye(21)[None] * self.roots[:, :, None]).reshape(-1, 21)
+
+    def evaluate(self, batch: PoseBatch, jacobian: bool) -> Rows:
+        r = ((batch.thetas[:, None, :] - self.targets[None]) * self.roots).reshape(batch.size, -1)
+        return Rows(r, direct=self._rows[None] if jacobian else None)

@@ -1,0 +1,310 @@
+"""Fitting one frame: from an initial pose (Gauss-Newton) or from nothing (the hybrid search).
+
+The global search starts from sensible guesses: the hand's orientation from the principal axes
+of the cloud (fingers along the longest, palm normal along the shortest, each sign), plus a
+coarse grid of orientations inside the ranges, each with the fingers open and half closed and the
+wrist placed so that the model sits just behind the cloud's centroid, as seen from the camera.
+"""
+
+from __future__ import annotations
+
+import time
+import weakref
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from handviz.fitting.energies import Collision, DataToModel, Energy, ModelToData, Temporal
+from handviz.fitting.energies.data_to_model import nearest_distance
+from handviz.fitting.kinematics import ModelData, PoseBatch
+from handviz.fitting.observation import ImageEvidence, Observation
+from handviz.fitting.results import FitError, FitResult
+from handviz.fitting.settings import FitSettings
+from handviz.fitting.solvers import gauss_newton, hybrid_search
+from handviz.model import HandModel
+from handviz.model.parameters import INDEX, LOWER, UPPER, ParameterError, prepare_theta
+
+_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+#: how far behind the visible surface the model's centre lies, on average (mm)
+_DEPTH_BEHIND = 10.0
+#: the swarm's wrist-position box: this far around the start's wrist (mm)
+_POSITION_SPAN = 120.0
+
+
+def model_data(model: HandModel) -> ModelData:
+    """The fitting view of a model, computed once per model object."""
+    data = _CACHE.get(model)
+    if data is None:
+        data = ModelData(model)
+        _CACHE[model] = data
+    return data
+
+
+def image_evidence(depth: object) -> ImageEvidence | None:
+    """The caller's segmented depth image as ImageEvidence (None stays None).
+
+    Accepts ImageEvidence itself, or an object with ``depth`` (H, W) camera Z in mm, ``mask``
+    (H, W) and ``intrinsics`` (``fx fy cx cy`` attributes or a 4-sequence).
+    """
+    if depth is None or isinstance(depth, ImageEvidence):
+        return depth
+    try:
+        image, mask, intr = depth.depth, depth.mask, depth.intrinsics
+    except AttributeError:
+        raise FitError(
+            "depth must be a segmented depth image with .depth, .mask and .intrinsics, "
+            f"got {type(depth).__name__}"
+        ) from None
+    if hasattr(intr, "fx"):
+        intr = (intr.fx, intr.fy, intr.cx, intr.cy)
+    return ImageEvidence.from_image(image, mask, intr)
+
+
+def observe(points: np.ndarray, depth: object, settings: FitSettings) -> Observation:
+    return Observation.build(
+        points,
+        image_evidence(depth),
+        max_points=settings.max_points,
+        min_points=settings.min_points,
+        cloud_pixel_mm=settings.cloud_pixel_mm,
+        seed=settings.seed,
+    )
+
+
+def build_energy(
+    data: ModelData,
+    obs: Observation,
+    settings: FitSettings,
+    previous: np.ndarray | None = None,
+    before: np.ndarray | None = None,
+) -> Energy:
+    terms = [DataToModel(obs.subset, settings.huber_mm)]
+    if settings.model_to_data_weight > 0:
+        terms.append(
+            ModelToData(
+                data,
+                obs.image,
+                weight=settings.model_to_data_weight,
+                margin_mm=settings.free_space_margin_mm,
+            )
+        )
+    if settings.collision_weight > 0:
+        terms.append(Collision(data, settings.collision_weight, settings.collision_margin_mm))
+    if previous is not None and (
+        settings.temporal_pose_weight > 0 or settings.temporal_velocity_weight > 0
+    ):
+        terms.append(
+            Temporal(
+                previous, before, settings.temporal_pose_weight, settings.temporal_velocity_weight
+            )
+        )
+    return Energy(data, terms)
+
+
+def as_initial_pose(init: Mapping[str, float] | Sequence[float] | np.ndarray) -> np.ndarray:
+    """An initial pose as a 21-array, clamped into the ranges (a start needs not be valid)."""
+    try:
+        theta, _ = prepare_theta(init, clamp=True)
+    except ParameterError as exc:
+        raise FitError(f"initial pose: {exc}") from None
+    return theta
+
+
+# -- global search ----------------------------------------------------------------------------
+
+_ANGLES = [INDEX["yaw"], INDEX["pitch"], INDEX["roll"]]
+_FLEX = [INDEX[n] for n in INDEX if n.startswith(("mcp_x", "pip", "dip"))]
+
+
+def _euler_in_range(rotations: Rotation) -> np.ndarray:
+    """(N, 3) yaw, pitch, roll (degrees) of rotations, clipped into the ranges."""
+    roll, yaw, pitch = rotations.as_euler("zxy", degrees=True).T
+    angles = np.stack([yaw, pitch, roll], axis=1)
+    return np.clip(angles, LOWER[_ANGLES], UPPER[_ANGLES])
+
+
+def _principal_orientations(points: np.ndarray) -> np.ndarray:
+    """Orientations (N, 3) whose finger axis and palm normal follow the cloud's principal axes."""
+    centred = points - points.mean(axis=0)
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    long_axis, normal = vt[0], vt[2]
+    mats = []
+    for s_long in (1.0, -1.0):
+        for s_normal in (1.0, -1.0):
+            y = s_long * long_axis
+            z = s_normal * normal
+            x = np.cross(y, z)
+            mats.append(np.stack([x, y, z], axis=1))  # columns: hand x, y, z in the world
+    return _euler_in_range(Rotation.from_matrix(np.array(mats)))
+
+
+def _grid_orientations() -> np.ndarray:
+    yaw = np.array([-50.0, 0.0, 50.0])
+    pitch = np.array([20.0, 90.0, 160.0])
+    roll = np.array([-20.0, 40.0, 100.0, 160.0])
+    g = np.stack(np.meshgrid(yaw, pitch, roll, indexing="ij"), axis=-1).reshape(-1, 3)
+    return g
+
+
+def _finger_sets() -> np.ndarray:
+    open_hand = np.zeros(21)
+    half = np.zeros(21)
+    half[_FLEX] = 0.4 * UPPER[_FLEX]
+    half[INDEX["mcp_z_T"]] = -40.0
+    return np.stack([open_hand, half])
+
+
+def place_wrists(data: ModelData, thetas: np.ndarray, centroid: np.ndarray) -> np.ndarray:
+    """Set each pose's wrist so that its model centre lies just behind the cloud's centroid."""
+    at_origin = thetas.copy()
+    at_origin[:, :3] = 0.0
+    centres = PoseBatch.compute(data, at_origin).transforms[:, :, :3, 3].mean(axis=1)
+    ray = centroid / max(np.linalg.norm(centroid), 1e-9)
+    out = thetas.copy()
+    out[:, :3] = centroid + _DEPTH_BEHIND * ray - centres
+    return out
+
+
+def global_starts(
+    data: ModelData, obs: Observation, n_starts: int, rng: np.random.Generator
+) -> np.ndarray:
+    """Starting poses (n_starts, 21) for the global search."""
+    principal = _principal_orientations(obs.points)
+    grid = _grid_orientations()
+    fingers = _finger_sets()
+    orient = []
+    for o in principal:  # the principal guesses, and jittered copies of them
+        orient.append(o)
+        orient.extend(o + rng.normal(scale=20.0, size=(2, 3)))
+    orient = np.concatenate([np.array(orient), grid])
+    orient = np.clip(orient, LOWER[_ANGLES], UPPER[_ANGLES])
+    starts = np.repeat(fingers[None], len(orient), axis=0)  # (O, F, 21)
+    starts[:, :, _ANGLES] = orient[:, None, :]
+    starts = starts.reshape(-1, 21)
+    if len(starts) > n_starts:
+        n_principal = 3 * len(principal) * len(fingers)  # keep all the principal ones
+        rest = rng.choice(np.arange(n_principal, len(starts)), n_starts - n_principal, False)
+        starts = starts[np.concatenate([np.arange(n_principal), np.sort(rest)])]
+    return place_wrists(data, starts, obs.centroid)
+
+
+def search_box(centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The finite box of the swarm: the ranges, and the wrist within a span of ``centre``."""
+    lo, hi = LOWER.copy(), UPPER.copy()
+    lo[:3] = centre - _POSITION_SPAN
+    hi[:3] = centre + _POSITION_SPAN
+    return lo, hi
+
+
+def global_search(
+    energy: Energy,
+    data: ModelData,
+    obs: Observation,
+    settings: FitSettings,
+    extra_starts: np.ndarray | None = None,
+) -> tuple[np.ndarray, float, int, bool]:
+    rng = np.random.default_rng(settings.seed)
+    starts = global_starts(data, obs, settings.starts, rng)
+    if extra_starts is not None:
+        starts = np.concatenate([np.atleast_2d(extra_starts), starts])
+    centre = starts[:, :3].mean(axis=0)
+    lo, hi = search_box(centre)
+    res = hybrid_search(
+        energy,
+        starts,
+        lo,
+        hi,
+        rng,
+        particles=settings.particles,
+        generations=settings.generations,
+        steps_per_generation=settings.steps_per_generation,
+        refine_iterations=settings.refine_iterations,
+        tolerance=settings.tolerance,
+    )
+    return res.theta, res.cost, res.iterations, res.converged
+
+
+# -- results ----------------------------------------------------------------------------------
+
+
+def residual_stats(data: ModelData, theta: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Absolute distances (P,) of all points to the model in pose ``theta``."""
+    batch = PoseBatch.compute(data, theta[None])
+    return np.abs(nearest_distance(batch, points)[0])
+
+
+def is_failure(distances: np.ndarray, settings: FitSettings) -> bool:
+    """A fit that explains the points badly: mean residual or share of far points too high."""
+    return bool(
+        distances.mean() > settings.failure_residual_mm
+        or (distances > settings.outlier_mm).mean() > settings.failure_outlier_share
+    )
+
+
+def make_result(
+    data: ModelData,
+    theta: np.ndarray,
+    obs: Observation,
+    settings: FitSettings,
+    *,
+    iterations: int,
+    started: float,
+    solver_converged: bool,
+    energy: float,
+    recovered: bool = False,
+) -> FitResult:
+    theta = np.clip(theta, LOWER, UPPER)  # the solver keeps to the box; make it exact
+    dist = residual_stats(data, theta, obs.points)
+    joints = PoseBatch.compute(data, theta[None]).joints()[0]
+    return FitResult(
+        theta=theta,
+        joints=joints,
+        residual_mean_mm=float(dist.mean()),
+        residual_median_mm=float(np.median(dist)),
+        iterations=int(iterations),
+        time_ms=(time.perf_counter() - started) * 1e3,
+        converged=bool(solver_converged and not is_failure(dist, settings)),
+        scale=data.scale,
+        recovered=recovered,
+        energy=float(energy),
+    )
+
+
+def fit_frame(
+    points: np.ndarray,
+    model: HandModel,
+    *,
+    depth: object = None,
+    init: Mapping[str, float] | Sequence[float] | np.ndarray | None = None,
+    settings: FitSettings | None = None,
+) -> FitResult:
+    """Fit the 21 parameters to one frame's points (P, 3), world mm.
+
+    ``depth``: the segmented depth image with intrinsics (for the model-to-data term); without
+    it the term uses an image made from the points. ``init``: a starting pose (mapping or 21
+    values); None searches globally. Raises FitError for an empty or tiny point cloud.
+    """
+    started = time.perf_counter()
+    settings = settings or FitSettings()
+    data = model_data(model)
+    obs = observe(points, depth, settings)
+    energy = build_energy(data, obs, settings)
+    if init is not None:
+        theta0 = as_initial_pose(init)
+        res = gauss_newton(
+            energy, theta0[None], LOWER, UPPER, settings.refine_iterations, settings.tolerance
+        )
+        theta, cost, iters, conv = res.thetas[0], res.costs[0], res.iterations, res.converged[0]
+    else:
+        theta, cost, iters, conv = global_search(energy, data, obs, settings)
+    return make_result(
+        data,
+        theta,
+        obs,
+        settings,
+        iterations=iters,
+        started=started,
+        solver_converged=bool(conv),
+        energy=float(cost),
+    )

@@ -1,0 +1,206 @@
+"""Batched kinematics for fitting: segment frames, posed primitives and analytic Jacobians.
+
+Every pose parameter moves a segment rigidly: a translation (x, y, z) or a rotation about a world
+axis ``a`` through a world pivot ``o`` (the wrist, or a finger's MCP, PIP or DIP joint). A point
+``p`` carried by the segment then moves with velocity ``a x p + c``, where ``c = o x a`` (for a
+translation ``a = 0`` and ``c`` is the unit vector). The six numbers ``(a, c)`` of each parameter
+(a Pluecker line) are the segment's Jacobian table, (6, 21); the row of any residual whose
+derivative with respect to the point is the direction ``n`` is then ``[p x n, n] @ table``, one
+small product per point, whatever the depth of the chain.
+
+The DIP coupling (dip = 2/3 pip) makes ``pip_F`` turn the distal phalanx about two pivots, so
+its column on a distal segment is the sum of both rotations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from handviz.model import HandModel
+from handviz.model.geometry import SEGMENT_NAMES
+from handviz.model.kinematics import chain_constants, segment_frames
+from handviz.model.parameters import DIP_PER_PIP, FINGERS, INDEX
+from handviz.model.sdf import PrimitiveSet
+
+DEG = np.pi / 180.0
+_SEG = {name: i for i, name in enumerate(SEGMENT_NAMES)}
+_YAW, _PITCH, _ROLL = INDEX["yaw"], INDEX["pitch"], INDEX["roll"]
+#: (finger index, segment indices proximal..distal) for T, I, M, R, L
+_FINGER_SEGMENTS = [
+    [_SEG[name] for name in SEGMENT_NAMES if name.startswith(f"{f}_")] for f in FINGERS
+]
+
+
+class ModelData:
+    """What fitting needs to know about one hand model, computed once per model (and scale)."""
+
+    def __init__(self, model: HandModel):
+        self.model = model
+        self.scale = float(model.geometry.scale)
+        self.k = chain_constants(model.geometry)
+        self.primitives = PrimitiveSet.from_primitives(model.primitives())
+        rest = model.rest_joints()
+        self.mcp = np.array([rest[f"{f}_mcp"] for f in FINGERS])  # (5, 3)
+        self.second = np.array([rest[f"{f}_{'dip' if f == 'T' else 'pip'}"] for f in FINGERS])
+        self.dip = np.array([rest[f"{f}_dip"] for f in FINGERS[1:]])  # (4, 3)
+
+
+@dataclass
+class PoseBatch:
+    """Kinematics of M poses: frames, posed primitives and (on demand) the Jacobian tables."""
+
+    data: ModelData
+    thetas: np.ndarray  # (M, 21)
+    frames: np.ndarray  # (M, 15, 4, 4)
+    transforms: np.ndarray  # (M, K, 4, 4) posed primitive frames
+    _tables: np.ndarray | None = field(default=None, repr=False)
+
+    @classmethod
+    def compute(cls, data: ModelData, thetas: np.ndarray) -> PoseBatch:
+        thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+        frames = segment_frames(thetas, data.k)
+        return cls(data, thetas, frames, data.primitives.world_transforms(frames))
+
+    @property
+    def size(self) -> int:
+        return self.thetas.shape[0]
+
+    @property
+    def tables(self) -> np.ndarray:
+        """(M, 15, 6, 21) Jacobian tables: rows a (3) then c (3), per degree or mm."""
+        if self._tables is None:
+            self._tables = jacobian_tables(self.thetas, self.frames, self.data)
+        return self._tables
+
+    def joints(self) -> np.ndarray:
+        """(M, 20, 3) joint positions."""
+        f = self.frames[:, self.data.k.joint_segment]
+        rest = self.data.k.rest_joints
+        return (f[..., :3, :3] @ rest[..., None])[..., 0] + f[..., :3, 3]
+
+
+def _line(axis: np.ndarray, pivot: np.ndarray) -> np.ndarray:
+    """(..., 6) Pluecker columns of a rotation about ``axis`` through ``pivot`` (per degree)."""
+    return np.concatenate([axis, cross(pivot, axis)], axis=-1) * DEG
+
+
+def jacobian_tables(thetas: np.ndarray, frames: np.ndarray, data: ModelData) -> np.ndarray:
+    """(M, 15, 6, 21): the velocity of a point on each segment per unit of each parameter."""
+    m = thetas.shape[0]
+    out = np.zeros((m, 15, 6, 21))
+    rot, trans = frames[..., :3, :3], frames[..., :3, 3]  # (M, 15, 3, 3), (M, 15, 3)
+    wrist = thetas[:, :3]
+    g = rot[:, 0]
+    # translations move every segment alike
+    out[:, :, 3:, :3] = np.eye(3)
+    pitch = np.deg2rad(thetas[:, _PITCH])
+    yaw_axis = np.stack([np.cos(pitch), np.zeros(m), -np.sin(pitch)], axis=-1)  # Ry(pitch) e_x
+    pitch_axis = np.broadcast_to([0.0, 1.0, 0.0], (m, 3))
+    out[:, :, :, _YAW] = _line(yaw_axis, wrist)[:, None]
+    out[:, :, :, _PITCH] = _line(pitch_axis, wrist)[:, None]
+    out[:, :, :, _ROLL] = _line(g[:, :, 2], wrist)[:, None]
+    for fi, f in enumerate(FINGERS):
+        segs = _FINGER_SEGMENTS[fi]
+        prox = segs[0]
+        span = slice(segs[0], segs[-1] + 1)  # a finger's segments are contiguous
+        mcp_world = g @ data.mcp[fi] + wrist
+        flex_axis = rot[:, prox, :, 0]  # every flexion of the finger turns about R_prox e_x
+        out[:, span, :, INDEX[f"mcp_x_{f}"]] = _line(g[:, :, 0], mcp_world)[:, None]
+        out[:, span, :, INDEX[f"mcp_z_{f}"]] = _line(rot[:, prox, :, 2], mcp_world)[:, None]
+        third = INDEX[f"dip_{f}" if f == "T" else f"pip_{f}"]
+        second_world = rot[:, prox] @ data.second[fi] + trans[:, prox]
+        pip_line = _line(flex_axis, second_world)
+        out[:, segs[1], :, third] = pip_line
+        if f != "T":
+            middle = segs[1]
+            dip_world = rot[:, middle] @ data.dip[fi - 1] + trans[:, middle]
+            out[:, segs[2], :, third] = pip_line + DIP_PER_PIP * _line(flex_axis, dip_world)
+    return out
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis (numpy's cross has a large overhead on small batches)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
+def moments(points: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """(..., 6) the row ``[p x n, n]`` that meets a segment's Jacobian table."""
+    out = np.empty(points.shape[:-1] + (6,))
+    out[..., :3] = cross(points, directions)
+    out[..., 3:] = directions
+    return out
+
+
+def jacobian_rows(
+    tables: np.ndarray, segments: np.ndarray, points: np.ndarray, directions: np.ndarray
+) -> np.ndarray:
+    """(M, R, 21): the derivative of ``directions . p`` for points carried by ``segments``.
+
+    ``tables`` (M, 15, 6, 21); ``segments`` (R,) or (M, R) segment indices; ``points`` and
+    ``directions`` (M, R, 3) in world coordinates.
+    """
+    return rows_from_moments(tables, segments, moments(points, directions))
+
+
+def rows_from_moments(tables: np.ndarray, segments: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(M, R, 21) Jacobian rows ``q @ tables[segment]`` of moment rows q (M, R, 6)."""
+    m = tables.shape[0]
+    if segments.ndim == 1:
+        rows = tables[:, segments]
+    else:
+        rows = tables[np.arange(m)[:, None], segments]
+    return (q[:, :, None, :] @ rows)[:, :, 0, :]
+
+
+@dataclass
+class Rows:
+    """Residuals of one energy term and their linearisation.
+
+    Either in moment form: row i of the Jacobian is ``q[i] @ tables[segments[i]]`` (points moved
+    rigidly by a segment); or ``direct`` Jacobian rows (M, R, 21).
+    """
+
+    r: np.ndarray  # (M, R)
+    q: np.ndarray | None = None  # (M, R, 6)
+    segments: np.ndarray | None = None  # (R,) or (M, R)
+    direct: np.ndarray | None = None  # (M, R, 21)
+
+    def jacobian(self, tables: np.ndarray) -> np.ndarray:
+        if self.direct is not None:
+            return np.broadcast_to(self.direct, self.r.shape + (21,))
+        return rows_from_moments(tables, self.segments, self.q)
+
+    def normal_equations(self, tables: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(J^T J (M, 21, 21), J^T r (M, 21)) without forming J.
+
+        Rows on one segment share its table T, so J^T J = sum_s T_s^T (sum_i q_i q_i^T) T_s:
+        the per-row work is the 6x6 outer product, summed per segment by one matmul.
+        """
+        if self.direct is not None:
+            j = np.broadcast_to(self.direct, self.r.shape + (21,))
+            jt = np.swapaxes(j, 1, 2)
+            return jt @ j, (jt @ self.r[..., None])[..., 0]
+        q, r = self.q, self.r
+        m, n_rows = r.shape
+        x = np.empty((m, n_rows, 42))
+        x[..., :36] = (q[..., :, None] * q[..., None, :]).reshape(m, n_rows, 36)
+        x[..., 36:] = q * r[..., None]
+        n_seg = tables.shape[1]
+        if self.segments.ndim == 1:
+            onehot = (self.segments[None, :] == np.arange(n_seg)[:, None]).astype(float)
+            sums = onehot @ x  # (M, 15, 42)
+        else:
+            onehot = (self.segments[:, None, :] == np.arange(n_seg)[None, :, None]).astype(float)
+            sums = onehot @ x
+        c = sums[..., :36].reshape(m, n_seg, 6, 6)
+        b = sums[..., 36:]
+        tt = np.swapaxes(tables, 2, 3)  # (M, 15, 21, 6)
+        hess = (tt @ c @ tables).sum(axis=1)
+        grad = (tt @ b[..., None])[..., 0].sum(axis=1)
+        return hess, grad

@@ -1,0 +1,153 @@
+"""What one frame offers the energies: world points, and the segmented depth image in a crop.
+
+The camera is the world origin looking along -z (spec section 3: world = (X, -Y, -Z) of the
+pinhole camera frame). The model-to-data term needs an image: the segmented depth image when the
+caller has one, else one made from the points with a coarse virtual camera of the same pose.
+Only a crop around the hand is kept, with the distance of every pixel to the nearest hand pixel
+and that pixel's coordinates (one Euclidean distance transform per frame).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from handviz.fitting.results import FitError
+
+#: pixels of margin kept around the hand's bounding box in the crop
+_CROP_MARGIN = 24
+
+
+@dataclass(frozen=True)
+class ImageEvidence:
+    """A crop of a segmented depth image with its pinhole intrinsics (pixels of the full image)."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    u0: int  # crop origin in the full image
+    v0: int
+    mask: np.ndarray  # (h, w) bool: hand pixels
+    depth: np.ndarray  # (h, w) camera Z in mm of hand pixels, 0 where none
+    #: (2, h, w) row and column (crop coordinates) of the nearest hand pixel
+    nearest: np.ndarray
+
+    @classmethod
+    def from_image(
+        cls,
+        depth_mm: np.ndarray,
+        mask: np.ndarray,
+        intrinsics: tuple[float, float, float, float],
+        margin: int = _CROP_MARGIN,
+    ) -> ImageEvidence:
+        """From a depth image (camera Z, mm) and the hand mask of the same shape."""
+        mask = np.asarray(mask, dtype=bool)
+        depth_mm = np.asarray(depth_mm, dtype=float)
+        if mask.shape != depth_mm.shape:
+            raise FitError(f"hand mask {mask.shape} and depth image {depth_mm.shape} differ")
+        rows, cols = np.nonzero(mask)
+        if rows.size == 0:
+            raise FitError("the hand mask is empty: no hand pixel to fit")
+        v0, v1 = max(rows.min() - margin, 0), min(rows.max() + margin + 1, mask.shape[0])
+        u0, u1 = max(cols.min() - margin, 0), min(cols.max() + margin + 1, mask.shape[1])
+        crop_mask = mask[v0:v1, u0:u1]
+        crop_depth = np.where(crop_mask, depth_mm[v0:v1, u0:u1], 0.0)
+        fx, fy, cx, cy = (float(v) for v in intrinsics)
+        return cls(fx, fy, cx, cy, int(u0), int(v0), crop_mask, crop_depth, _nearest(crop_mask))
+
+    @classmethod
+    def from_points(cls, points: np.ndarray, pixel_mm: float = 4.0) -> ImageEvidence:
+        """A coarse virtual image of a point cloud: a pixel is about ``pixel_mm`` at its depth."""
+        z_cam = -points[:, 2]
+        if np.any(z_cam <= 0):
+            raise FitError(
+                "points must lie in front of the camera (world z < 0); "
+                f"{int(np.sum(z_cam <= 0))} do not"
+            )
+        f = float(np.median(z_cam)) / pixel_mm
+        u = f * points[:, 0] / z_cam
+        v = f * -points[:, 1] / z_cam
+        u0 = int(np.floor(u.min())) - _CROP_MARGIN // 2
+        v0 = int(np.floor(v.min())) - _CROP_MARGIN // 2
+        cols = np.floor(u).astype(int) - u0
+        rows = np.floor(v).astype(int) - v0
+        h, w = rows.max() + _CROP_MARGIN // 2 + 1, cols.max() + _CROP_MARGIN // 2 + 1
+        depth = np.full((h, w), np.inf)
+        np.minimum.at(depth, (rows, cols), z_cam)  # the surface nearest to the camera
+        mask = np.isfinite(depth)
+        # close the gaps between sparse points, then take the hand as the filled silhouette
+        closed = ndimage.binary_closing(mask, iterations=1, border_value=0)
+        filled = ndimage.grey_closing(np.where(mask, depth, 0.0), size=3)
+        depth = np.where(mask, depth, np.where(closed, filled, 0.0))
+        return cls(f, f, 0.0, 0.0, u0, v0, closed, depth, _nearest(closed))
+
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World points (..., 3) to crop pixel coordinates u, v (floats) and camera Z."""
+        z_cam = np.maximum(-points[..., 2], 1e-3)
+        u = self.fx * points[..., 0] / z_cam + self.cx - self.u0
+        v = self.fy * -points[..., 1] / z_cam + self.cy - self.v0
+        return u, v, z_cam
+
+
+def _nearest(mask: np.ndarray) -> np.ndarray:
+    """For every pixel the indices of the nearest mask pixel (itself when on the mask)."""
+    _, indices = ndimage.distance_transform_edt(~mask, return_indices=True)
+    return indices
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One frame for the energies: all points, the subset data-to-model uses, the image."""
+
+    points: np.ndarray  # (P, 3) world mm
+    subset: np.ndarray  # (S, 3) the points data-to-model uses
+    image: ImageEvidence
+
+    @classmethod
+    def build(
+        cls,
+        points: np.ndarray,
+        image: ImageEvidence | None = None,
+        *,
+        max_points: int = 400,
+        min_points: int = 30,
+        cloud_pixel_mm: float = 4.0,
+        seed: int = 0,
+    ) -> Observation:
+        pts = check_points(points, min_points)
+        if len(pts) > max_points:
+            pick = np.random.default_rng(seed).choice(len(pts), max_points, replace=False)
+            subset = pts[np.sort(pick)]
+        else:
+            subset = pts
+        if image is None:
+            image = ImageEvidence.from_points(pts, cloud_pixel_mm)
+        return cls(pts, subset, image)
+
+    @property
+    def centroid(self) -> np.ndarray:
+        return self.points.mean(axis=0)
+
+
+def check_points(points: object, min_points: int = 30) -> np.ndarray:
+    """A (P, 3) float array of finite world points, or a FitError that says what is wrong."""
+    try:
+        pts = np.asarray(points, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise FitError(f"points must be an (P, 3) array of numbers: {exc}") from None
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        if pts.size == 0:
+            raise FitError("the point cloud is empty: no hand to fit")
+        raise FitError(f"points must be an (P, 3) array, got shape {pts.shape}")
+    finite = np.isfinite(pts).all(axis=1)
+    pts = pts[finite]
+    if len(pts) == 0:
+        raise FitError("the point cloud is empty: no hand to fit")
+    if len(pts) < min_points:
+        raise FitError(
+            f"the point cloud has {len(pts)} points; at least {min_points} are needed to fit a hand"
+        )
+    return pts

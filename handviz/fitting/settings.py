@@ -1,0 +1,76 @@
+"""The knobs of fitting in one frozen object, with defaults tuned on synthetic Kinect data."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields, replace
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """Weights, budgets and thresholds of fitting. ``FitSettings().replace(...)`` for variants."""
+
+    # -- observation -------------------------------------------------------------------------
+    #: data-to-model uses at most this many points of a frame (a seeded random subset)
+    max_points: int = 400
+    #: fewer points than this is no hand: a FitError
+    min_points: int = 30
+    #: pixel size (mm) of the image built from a bare point cloud for the model-to-data term
+    cloud_pixel_mm: float = 4.0
+
+    # -- energy ------------------------------------------------------------------------------
+    #: Huber threshold of the data-to-model residual (mm)
+    huber_mm: float = 4.0
+    #: weight of model-to-data against data-to-model (each is a mean over its samples)
+    model_to_data_weight: float = 0.5
+    #: a model surface in front of the observed one by more than this is in free space (mm)
+    free_space_margin_mm: float = 4.0
+    #: temporal smoothness weights (per mm^2 or deg^2, relative to the data mean)
+    temporal_pose_weight: float = 0.002
+    temporal_velocity_weight: float = 0.002
+    #: finger-finger collision weight and the overlap allowed before it acts (mm)
+    collision_weight: float = 1.0
+    collision_margin_mm: float = 1.0
+
+    # -- local solver (damped Gauss-Newton with bounds) ------------------------------------
+    track_iterations: int = 8
+    refine_iterations: int = 25
+    #: stop when the cost falls by less than this fraction in an iteration
+    tolerance: float = 1e-4
+
+    # -- global search (particle swarm with Gauss-Newton steps) ----------------------------
+    particles: int = 32
+    generations: int = 12
+    #: Gauss-Newton steps each particle takes in each generation of the hybrid
+    steps_per_generation: int = 2
+    #: orientation hypotheses tried as starts, before the swarm
+    starts: int = 48
+
+    # -- tracking --------------------------------------------------------------------------
+    #: a fit whose mean data-to-model residual exceeds this is a failure (mm)
+    failure_residual_mm: float = 9.0
+    #: ... or whose share of points farther than ``outlier_mm`` from the model exceeds this
+    failure_outlier_share: float = 0.25
+    outlier_mm: float = 15.0
+
+    # -- scale calibration -----------------------------------------------------------------
+    scale_range: tuple[float, float] = (0.75, 1.3)
+
+    #: seed of every random choice (subsets, swarm), so that results repeat
+    seed: int = 0
+
+    def replace(self, **changes) -> FitSettings:
+        return replace(self, **changes)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, int | float) and not isinstance(value, bool) and value < 0:
+                raise ValueError(f"fit setting {f.name} must not be negative, got {value}")
+        if self.min_points < 4:
+            raise ValueError(f"fit setting min_points must be at least 4, got {self.min_points}")
+        lo, hi = self.scale_range
+        if not 0.2 < lo < hi < 5.0:
+            raise ValueError(f"fit setting scale_range needs 0.2 < lo < hi < 5, got {lo, hi}")

@@ -1,0 +1,71 @@
+"""Particle swarm over the bounded 21-dimensional pose space, vectorised over particles.
+
+The constriction form of Clerc and Kennedy (chi = 0.7298, c1 = c2 = 2.05), the variant FORTH's
+tracker uses (Oikonomidis et al. 2011). All particles are evaluated in one call of the energy,
+positions are clipped into the box and velocities bounded by a fraction of the box. An optional
+``local_step`` moves each particle downhill before its evaluation: that is the hybrid.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+CHI, C1, C2 = 0.7298, 2.05, 2.05
+
+
+@dataclass
+class SwarmResult:
+    best: np.ndarray  # (21,)
+    best_cost: float
+    particles: np.ndarray  # (N, 21) each particle's best position
+    costs: np.ndarray  # (N,) and its cost
+    generations: int
+
+
+def particle_swarm(
+    cost: Callable[[np.ndarray], np.ndarray],
+    particles: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    generations: int,
+    rng: np.random.Generator,
+    local_step: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None,
+    max_speed: float = 0.2,
+) -> SwarmResult:
+    """Minimise ``cost`` ((N, 21) -> (N,)) from the initial ``particles`` (N, 21).
+
+    ``lower``/``upper`` (21,) must be finite. ``local_step(x) -> (x', cost(x'))`` is applied to the
+    particles each generation when given (particle swarm with local descent steps).
+    """
+    x = np.clip(np.asarray(particles, dtype=float), lower, upper)
+    span = upper - lower
+    vmax = max_speed * span
+    v = rng.uniform(-0.5, 0.5, size=x.shape) * vmax
+    best_x = x.copy()
+    best_c = np.full(len(x), np.inf)
+    for _ in range(generations):
+        if local_step is not None:
+            x, c = local_step(x)
+        else:
+            c = cost(x)
+        improved = c < best_c
+        best_x[improved] = x[improved]
+        best_c[improved] = c[improved]
+        g = best_x[np.argmin(best_c)]
+        r1, r2 = rng.random(x.shape), rng.random(x.shape)
+        v = CHI * (v + C1 * r1 * (best_x - x) + C2 * r2 * (g - x))
+        v = np.clip(v, -vmax, vmax)
+        x = np.clip(x + v, lower, upper)
+    # the last move is evaluated too, so no generation's step is wasted
+    if local_step is not None:
+        x, c = local_step(x)
+    else:
+        c = cost(x)
+    improved = c < best_c
+    best_x[improved] = x[improved]
+    best_c[improved] = c[improved]
+    k = int(np.argmin(best_c))
+    return SwarmResult(best_x[k].copy(), float(best_c[k]), best_x, best_c, generations)
