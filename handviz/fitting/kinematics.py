@@ -45,6 +45,8 @@ class ModelData:
         self.mcp = np.array([rest[f"{f}_mcp"] for f in FINGERS])  # (5, 3)
         self.second = np.array([rest[f"{f}_{'dip' if f == 'T' else 'pip'}"] for f in FINGERS])
         self.dip = np.array([rest[f"{f}_dip"] for f in FINGERS[1:]])  # (4, 3)
+        #: what the energy terms derive from the model once (surface samples, collision pairs)
+        self.cache: dict = {}
 
 
 @dataclass
@@ -81,43 +83,58 @@ class PoseBatch:
         return (f[..., :3, :3] @ rest[..., None])[..., 0] + f[..., :3, 3]
 
 
-def _line(axis: np.ndarray, pivot: np.ndarray) -> np.ndarray:
-    """(..., 6) Pluecker columns of a rotation about ``axis`` through ``pivot`` (per degree)."""
-    return np.concatenate([axis, cross(pivot, axis)], axis=-1) * DEG
+# Which segment each finger's parameters move, as index arrays for one scatter per kind.
+_PROX = np.array([segs[0] for segs in _FINGER_SEGMENTS])  # (5,)
+_SECOND = np.array([segs[1] for segs in _FINGER_SEGMENTS])  # (5,) middle, or the thumb's distal
+_DISTAL = np.array([segs[2] for segs in _FINGER_SEGMENTS[1:]])  # (4,) of I, M, R, L
+_MCP_SEG = np.array([s for segs in _FINGER_SEGMENTS for s in segs])
+_MCP_FINGER = np.array([fi for fi, segs in enumerate(_FINGER_SEGMENTS) for _ in segs])
+_MCP_X_COL = np.array([INDEX[f"mcp_x_{FINGERS[fi]}"] for fi in _MCP_FINGER])
+_MCP_Z_COL = np.array([INDEX[f"mcp_z_{FINGERS[fi]}"] for fi in _MCP_FINGER])
+_THIRD_COL = np.array([INDEX[f"dip_{f}" if f == "T" else f"pip_{f}"] for f in FINGERS])
 
 
 def jacobian_tables(thetas: np.ndarray, frames: np.ndarray, data: ModelData) -> np.ndarray:
     """(M, 15, 6, 21): the velocity of a point on each segment per unit of each parameter."""
     m = thetas.shape[0]
-    out = np.zeros((m, 15, 6, 21))
     rot, trans = frames[..., :3, :3], frames[..., :3, 3]  # (M, 15, 3, 3), (M, 15, 3)
-    wrist = thetas[:, :3]
+    wrist = thetas[:, None, :3]
     g = rot[:, 0]
-    # translations move every segment alike
-    out[:, :, 3:, :3] = np.eye(3)
     pitch = np.deg2rad(thetas[:, _PITCH])
-    yaw_axis = np.stack([np.cos(pitch), np.zeros(m), -np.sin(pitch)], axis=-1)  # Ry(pitch) e_x
-    pitch_axis = np.broadcast_to([0.0, 1.0, 0.0], (m, 3))
-    out[:, :, :, _YAW] = _line(yaw_axis, wrist)[:, None]
-    out[:, :, :, _PITCH] = _line(pitch_axis, wrist)[:, None]
-    out[:, :, :, _ROLL] = _line(g[:, :, 2], wrist)[:, None]
-    for fi, f in enumerate(FINGERS):
-        segs = _FINGER_SEGMENTS[fi]
-        prox = segs[0]
-        span = slice(segs[0], segs[-1] + 1)  # a finger's segments are contiguous
-        mcp_world = g @ data.mcp[fi] + wrist
-        flex_axis = rot[:, prox, :, 0]  # every flexion of the finger turns about R_prox e_x
-        out[:, span, :, INDEX[f"mcp_x_{f}"]] = _line(g[:, :, 0], mcp_world)[:, None]
-        out[:, span, :, INDEX[f"mcp_z_{f}"]] = _line(rot[:, prox, :, 2], mcp_world)[:, None]
-        third = INDEX[f"dip_{f}" if f == "T" else f"pip_{f}"]
-        second_world = rot[:, prox] @ data.second[fi] + trans[:, prox]
-        pip_line = _line(flex_axis, second_world)
-        out[:, segs[1], :, third] = pip_line
-        if f != "T":
-            middle = segs[1]
-            dip_world = rot[:, middle] @ data.dip[fi - 1] + trans[:, middle]
-            out[:, segs[2], :, third] = pip_line + DIP_PER_PIP * _line(flex_axis, dip_world)
-    return out
+    # axes: yaw Ry(pitch) e_x, pitch e_y, roll G e_z; MCP flexion G e_x, abduction R_prox e_z;
+    # every further flexion of a finger turns about R_prox e_x
+    axes = np.empty((m, 22, 3))
+    axes[:, 0] = np.stack([np.cos(pitch), np.zeros(m), -np.sin(pitch)], axis=-1)
+    axes[:, 1] = [0.0, 1.0, 0.0]
+    axes[:, 2] = g[:, :, 2]
+    axes[:, 3:8] = g[:, None, :, 0]
+    axes[:, 8:13] = rot[:, _PROX][..., 2]
+    axes[:, 13:18] = rot[:, _PROX][..., 0]
+    axes[:, 18:22] = rot[:, _PROX[1:]][..., 0]
+    pivots = np.empty((m, 22, 3))
+    pivots[:, 0:3] = wrist
+    mcp = np.einsum("mij,fj->mfi", g, data.mcp) + wrist
+    pivots[:, 3:8] = mcp
+    pivots[:, 8:13] = mcp
+    pivots[:, 13:18] = (rot[:, _PROX] @ data.second[..., None])[..., 0] + trans[:, _PROX]
+    middle = _SECOND[1:]
+    pivots[:, 18:22] = (rot[:, middle] @ data.dip[..., None])[..., 0] + trans[:, middle]
+    lines = np.empty((m, 22, 6))
+    lines[..., :3] = axes
+    lines[..., 3:] = cross(pivots, axes)
+    lines *= DEG
+    out = np.zeros((m, 15, 21, 6))  # parameter-major while filling, one scatter per kind
+    out[:, :, :3, 3:] = np.eye(3)  # translations move every segment alike
+    out[:, :, _YAW] = lines[:, None, 0]
+    out[:, :, _PITCH] = lines[:, None, 1]
+    out[:, :, _ROLL] = lines[:, None, 2]
+    out[:, _MCP_SEG, _MCP_X_COL] = lines[:, 3 + _MCP_FINGER]
+    out[:, _MCP_SEG, _MCP_Z_COL] = lines[:, 8 + _MCP_FINGER]
+    pip = lines[:, 13:18]
+    out[:, _SECOND, _THIRD_COL] = pip
+    # the DIP coupling: pip_F also turns the distal phalanx about the DIP, by 2/3
+    out[:, _DISTAL, _THIRD_COL[1:]] = pip[:, 1:] + DIP_PER_PIP * lines[:, 18:22]
+    return np.ascontiguousarray(np.swapaxes(out, 2, 3))
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

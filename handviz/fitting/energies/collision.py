@@ -17,6 +17,8 @@ _NEIGHBOURS = (("T", "I"), ("I", "M"), ("M", "R"), ("R", "L"))
 
 def collision_pairs(data: ModelData) -> np.ndarray:
     """(Q, 2) indices into the model's primitives of phalanges of neighbouring fingers."""
+    if "collision_pairs" in data.cache:
+        return data.cache["collision_pairs"]
     names = data.primitives.names
     pairs = []
     for a, b in _NEIGHBOURS:
@@ -24,7 +26,8 @@ def collision_pairs(data: ModelData) -> np.ndarray:
             for j, o in enumerate(names):
                 if n.startswith(f"{a}_") and o.startswith(f"{b}_"):
                     pairs.append((i, j))
-    return np.array(pairs)
+    data.cache["collision_pairs"] = np.array(pairs)
+    return data.cache["collision_pairs"]
 
 
 def closest_points(p0, p1, q0, q1):
@@ -64,6 +67,8 @@ class Collision:
         r = overlap * self.root
         if not jacobian:
             return Rows(r)
+        if not r.any():  # the usual case: no overlap, a zero Jacobian
+            return Rows(r, direct=np.zeros((1, 1, 21)))
         n = gap / np.maximum(dist, 1e-9)[..., None]
         active = (overlap > 0)[..., None]
         n = np.where(active, n, 0.0)

@@ -29,8 +29,14 @@ def surface_samples(data: ModelData) -> tuple[np.ndarray, np.ndarray, np.ndarray
     """Local points (S, 3), outward normals (S, 3) and primitive index (S,) of surface samples.
 
     Cylinders: rings around the side, and the cap at the tip end (+z) of distal phalanges; boxes:
-    a grid on every face but the ones where fingers or the wrist attach.
+    a grid on every face but the ones where fingers or the wrist attach. Cached per model.
     """
+    if "surface_samples" not in data.cache:
+        data.cache["surface_samples"] = _surface_samples(data)
+    return data.cache["surface_samples"]
+
+
+def _surface_samples(data: ModelData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     prims = data.primitives
     pts, nrm, idx = [], [], []
     for k, name in enumerate(prims.names):

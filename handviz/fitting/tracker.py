@@ -1,0 +1,124 @@
+"""Tracking a stream of frames: start from the previous fit, detect failure, recover.
+
+Each frame is a few Gauss-Newton iterations from the previous pose, with the temporal term
+pulling towards the previous pose and its velocity. A fit that explains the points badly (mean
+residual or share of far points over the thresholds of :class:`FitSettings`) is a failure: the
+global search runs, seeded with the previous pose too, and the better of the two is kept.
+A frame without a hand raises FitError and resets the tracker (the next frame searches anew).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from handviz.fitting.calibration import calibrate_scale
+from handviz.fitting.frame import (
+    build_energy,
+    global_search,
+    is_failure,
+    make_result,
+    model_data,
+    observe,
+    residual_stats,
+)
+from handviz.fitting.results import FitError, FitResult
+from handviz.fitting.settings import FitSettings
+from handviz.fitting.solvers import gauss_newton
+from handviz.model import HandModel
+from handviz.model.parameters import LOWER, UPPER
+
+
+class Tracker:
+    """Fits frame after frame. ``calibrate=True`` calibrates the hand's scale on the first."""
+
+    def __init__(
+        self, model: HandModel, settings: FitSettings | None = None, *, calibrate: bool = False
+    ):
+        self.base_model = model
+        self.model = model
+        self.settings = settings or FitSettings()
+        self.calibrate = calibrate
+        self.frames = 0
+        self.recoveries = 0
+        self._history: list[np.ndarray] = []
+
+    def reset(self) -> None:
+        """Forget the previous poses (and the calibration): the next frame searches globally."""
+        self._history = []
+        self.model = self.base_model
+
+    @property
+    def previous(self) -> np.ndarray | None:
+        return self._history[-1] if self._history else None
+
+    def update(self, points: np.ndarray, depth: object = None) -> FitResult:
+        """Fit the next frame; ``depth`` as in :func:`~handviz.fitting.fit_frame`."""
+        started = time.perf_counter()
+        s = self.settings
+        try:
+            obs = observe(points, depth, s)
+        except FitError:
+            self._history = []  # the hand is lost: search anew when it is back
+            raise
+        self.frames += 1
+        if not self._history:
+            result = self._first(points, depth, obs, started)
+        else:
+            result = self._track(obs, started)
+        self._history = (self._history + [result.theta])[-2:]
+        return result
+
+    def _first(self, points, depth, obs, started) -> FitResult:
+        if self.calibrate and self.model is self.base_model:
+            self.model, result = calibrate_scale(
+                points, self.base_model, depth=depth, settings=self.settings
+            )
+            return result
+        data = model_data(self.model)
+        theta, cost, iters, conv = global_search(
+            build_energy(data, obs, self.settings), data, obs, self.settings
+        )
+        return make_result(
+            data,
+            theta,
+            obs,
+            self.settings,
+            iterations=iters,
+            started=started,
+            solver_converged=conv,
+            energy=cost,
+        )
+
+    def _track(self, obs, started) -> FitResult:
+        s = self.settings
+        data = model_data(self.model)
+        previous = self._history[-1]
+        before = self._history[-2] if len(self._history) > 1 else None
+        energy = build_energy(data, obs, s, previous, before)
+        res = gauss_newton(energy, previous[None], LOWER, UPPER, s.track_iterations, s.tolerance)
+        theta, cost, iters = res.thetas[0], float(res.costs[0]), res.iterations
+        converged = bool(res.converged[0])
+        recovered = False
+        if is_failure(residual_stats(data, theta, obs.points), s):
+            # lost: search globally (without the pull to the poses that failed), keep the better
+            plain = build_energy(data, obs, s)
+            found, found_cost, more, found_conv = global_search(
+                plain, data, obs, s, extra_starts=np.stack([previous, theta])
+            )
+            iters += more
+            if found_cost < plain.cost(theta[None])[0]:
+                theta, cost, converged, recovered = found, found_cost, found_conv, True
+                self.recoveries += 1
+        return make_result(
+            data,
+            theta,
+            obs,
+            s,
+            iterations=iters,
+            started=started,
+            solver_converged=converged,
+            energy=cost,
+            recovered=recovered,
+        )
