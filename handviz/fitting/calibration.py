@@ -50,9 +50,7 @@ def calibrate_scale(
     iterations = 0
     if init is None:
         data = model_data(model)
-        theta, _, iterations, _ = global_search(
-            build_energy(data, obs, settings), data, obs, settings
-        )
+        theta, _, iterations, _ = global_search(data, obs, settings)
     else:
         theta = as_initial_pose(init)
     cache: dict[float, tuple[float, np.ndarray, bool]] = {}

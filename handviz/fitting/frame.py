@@ -197,21 +197,38 @@ def search_box(centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
+#: starts whose hand orientations differ by less than about 25 degrees share a basin
+_DISTINCT_ROTATION = 2 * np.sqrt(2) * np.sin(np.deg2rad(25.0) / 2)
+
+
+def rotation_features(thetas: np.ndarray) -> np.ndarray:
+    """(N, 9) the palm rotations, flattened: their distance is 2 sqrt(2) sin(angle / 2)."""
+    rot = Rotation.from_euler(
+        "zxy", thetas[:, [INDEX["roll"], INDEX["yaw"], INDEX["pitch"]]], degrees=True
+    )
+    return rot.as_matrix().reshape(-1, 9)
+
+
 def global_search(
-    energy: Energy,
     data: ModelData,
     obs: Observation,
     settings: FitSettings,
     extra_starts: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float, int, bool]:
+    """The hybrid search on a sparser subset of the points, polished on the full subset.
+
+    Returns the pose, its energy (without a temporal term), iterations and convergence.
+    """
     rng = np.random.default_rng(settings.seed)
+    stride = max(int(np.ceil(len(obs.subset) / settings.search_points)), 1)
+    sparse = Observation(obs.points, obs.subset[::stride], obs.image)
+    search_energy = build_energy(data, sparse, settings)
     starts = global_starts(data, obs, settings.starts, rng)
     if extra_starts is not None:
         starts = np.concatenate([np.atleast_2d(extra_starts), starts])
-    centre = starts[:, :3].mean(axis=0)
-    lo, hi = search_box(centre)
-    res = hybrid_search(
-        energy,
+    lo, hi = search_box(starts[:, :3].mean(axis=0))
+    found = hybrid_search(
+        search_energy,
         starts,
         lo,
         hi,
@@ -219,10 +236,17 @@ def global_search(
         particles=settings.particles,
         generations=settings.generations,
         steps_per_generation=settings.steps_per_generation,
-        refine_iterations=settings.refine_iterations,
+        refine_iterations=0,
         tolerance=settings.tolerance,
+        features=rotation_features,
+        min_distance=_DISTINCT_ROTATION,
     )
-    return res.theta, res.cost, res.iterations, res.converged
+    energy = build_energy(data, obs, settings)
+    final = gauss_newton(
+        energy, found.theta[None], LOWER, UPPER, settings.refine_iterations, settings.tolerance
+    )
+    iterations = found.iterations + final.iterations
+    return final.thetas[0], float(final.costs[0]), iterations, bool(final.converged[0])
 
 
 # -- results ----------------------------------------------------------------------------------
@@ -289,15 +313,15 @@ def fit_frame(
     settings = settings or FitSettings()
     data = model_data(model)
     obs = observe(points, depth, settings)
-    energy = build_energy(data, obs, settings)
     if init is not None:
         theta0 = as_initial_pose(init)
+        energy = build_energy(data, obs, settings)
         res = gauss_newton(
             energy, theta0[None], LOWER, UPPER, settings.refine_iterations, settings.tolerance
         )
         theta, cost, iters, conv = res.thetas[0], res.costs[0], res.iterations, res.converged[0]
     else:
-        theta, cost, iters, conv = global_search(energy, data, obs, settings)
+        theta, cost, iters, conv = global_search(data, obs, settings)
     return make_result(
         data,
         theta,

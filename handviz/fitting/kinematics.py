@@ -175,6 +175,21 @@ def rows_from_moments(tables: np.ndarray, segments: np.ndarray, q: np.ndarray) -
     return (q[:, :, None, :] @ rows)[:, :, 0, :]
 
 
+_TRIANGLE_START = np.cumsum([0, 6, 5, 4, 3, 2])  # row i of the upper triangle starts here
+_TRIANGLE_TO_FULL = np.array(
+    [_TRIANGLE_START[min(i, j)] + abs(j - i) for i in range(6) for j in range(6)]
+)
+
+
+def _products(q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """(..., 27): the 21 products of the upper triangle of q q^T, then q r."""
+    x = np.empty(r.shape + (27,))
+    for i, start in enumerate(_TRIANGLE_START):
+        np.multiply(q[..., i : i + 1], q[..., i:], out=x[..., start : start + 6 - i])
+    np.multiply(q, r[..., None], out=x[..., 21:])
+    return x
+
+
 @dataclass
 class Rows:
     """Residuals of one energy term and their linearisation.
@@ -205,18 +220,28 @@ class Rows:
             return jt @ j, (jt @ self.r[..., None])[..., 0]
         q, r = self.q, self.r
         m, n_rows = r.shape
-        x = np.empty((m, n_rows, 42))
-        x[..., :36] = (q[..., :, None] * q[..., None, :]).reshape(m, n_rows, 36)
-        x[..., 36:] = q * r[..., None]
         n_seg = tables.shape[1]
-        if self.segments.ndim == 1:
-            onehot = (self.segments[None, :] == np.arange(n_seg)[:, None]).astype(float)
-            sums = onehot @ x  # (M, 15, 42)
+        active = q.any(axis=-1)  # rows with a zero Jacobian (inactive samples) add nothing
+        n_active = int(active.sum())
+        if n_active < 0.3 * active.size:
+            # few active rows: gather them and sum per (pose, segment) with bincount
+            pose_index, row_index = np.nonzero(active)
+            seg = self.segments[row_index] if self.segments.ndim == 1 else self.segments[active]
+            key = pose_index * n_seg + seg
+            x = _products(q[active], r[active])
+            sums = np.stack(
+                [np.bincount(key, weights=col, minlength=m * n_seg) for col in x.T], axis=-1
+            ).reshape(m, n_seg, 27)
         else:
-            onehot = (self.segments[:, None, :] == np.arange(n_seg)[None, :, None]).astype(float)
-            sums = onehot @ x
-        c = sums[..., :36].reshape(m, n_seg, 6, 6)
-        b = sums[..., 36:]
+            x = _products(q, r)
+            if self.segments.ndim == 1:
+                onehot = (self.segments[None, :] == np.arange(n_seg)[:, None]).astype(float)
+            else:
+                onehot = self.segments[:, None, :] == np.arange(n_seg)[None, :, None]
+                onehot = onehot.astype(float)
+            sums = onehot @ x  # (M, 15, 27)
+        c = sums[..., _TRIANGLE_TO_FULL].reshape(m, n_seg, 6, 6)
+        b = sums[..., 21:]
         tt = np.swapaxes(tables, 2, 3)  # (M, 15, 21, 6)
         hess = (tt @ c @ tables).sum(axis=1)
         grad = (tt @ b[..., None])[..., 0].sum(axis=1)

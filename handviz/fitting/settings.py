@@ -28,7 +28,7 @@ class FitSettings:
     temporal_pose_weight: float = 0.002
     temporal_velocity_weight: float = 0.002
     #: finger-finger collision weight and the overlap allowed before it acts (mm)
-    collision_weight: float = 1.0
+    collision_weight: float = 0.2
     collision_margin_mm: float = 1.0
 
     # -- local solver (damped Gauss-Newton with bounds) ------------------------------------
@@ -38,12 +38,14 @@ class FitSettings:
     tolerance: float = 1e-4
 
     # -- global search (particle swarm with Gauss-Newton steps) ----------------------------
-    particles: int = 32
-    generations: int = 12
+    particles: int = 24
+    generations: int = 10
     #: Gauss-Newton steps each particle takes in each generation of the hybrid
     steps_per_generation: int = 2
-    #: orientation hypotheses tried as starts, before the swarm
-    starts: int = 48
+    #: starting poses (orientation hypotheses x finger sets) aligned rigidly before the swarm
+    starts: int = 64
+    #: the search measures data-to-model on this many of the subset's points
+    search_points: int = 160
 
     # -- tracking --------------------------------------------------------------------------
     #: a fit whose mean data-to-model residual exceeds this is a failure (mm)

@@ -77,9 +77,7 @@ class Tracker:
             )
             return result
         data = model_data(self.model)
-        theta, cost, iters, conv = global_search(
-            build_energy(data, obs, self.settings), data, obs, self.settings
-        )
+        theta, cost, iters, conv = global_search(data, obs, self.settings)
         return make_result(
             data,
             theta,
@@ -105,7 +103,7 @@ class Tracker:
             # lost: search globally (without the pull to the poses that failed), keep the better
             plain = build_energy(data, obs, s)
             found, found_cost, more, found_conv = global_search(
-                plain, data, obs, s, extra_starts=np.stack([previous, theta])
+                data, obs, s, extra_starts=np.stack([previous, theta])
             )
             iters += more
             if found_cost < plain.cost(theta[None])[0]:

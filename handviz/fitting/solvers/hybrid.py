@@ -7,6 +7,7 @@ the best particle.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,6 +17,25 @@ from handviz.fitting.solvers.swarm import particle_swarm
 
 #: the global (wrist) parameters; the rigid first stage moves only these
 RIGID = np.arange(21) < 6
+
+
+def select_diverse(
+    costs: np.ndarray, features: np.ndarray, count: int, min_distance: float
+) -> np.ndarray:
+    """Indices of up to ``count`` low-cost candidates at least ``min_distance`` apart (greedy),
+    topped up with the best of the rest: the swarm then covers distinct basins."""
+    order = np.argsort(costs)
+    chosen: list[int] = []
+    for i in order:
+        if len(chosen) == count:
+            break
+        if (
+            not chosen
+            or np.min(np.linalg.norm(features[chosen] - features[i], axis=1)) >= min_distance
+        ):
+            chosen.append(int(i))
+    rest = [int(i) for i in order if i not in set(chosen)]
+    return np.array(chosen + rest[: count - len(chosen)])
 
 
 @dataclass
@@ -36,22 +56,36 @@ def hybrid_search(
     particles: int = 32,
     generations: int = 12,
     steps_per_generation: int = 2,
-    rigid_iterations: int = 4,
+    rigid_iterations: int = 2,
+    start_iterations: int = 4,
     refine_iterations: int = 25,
     tolerance: float = 1e-4,
+    features: Callable[[np.ndarray], np.ndarray] | None = None,
+    min_distance: float = 0.0,
 ) -> HybridResult:
-    """Search from ``starts`` (N, 21) inside the finite box [lower, upper]."""
+    """Search from ``starts`` (N, 21) inside the finite box [lower, upper].
+
+    Every start is first aligned rigidly (``rigid_iterations``) and then in all parameters
+    (``start_iterations``); the swarm is the best ``particles`` of them, chosen at least
+    ``min_distance`` apart in ``features`` (e.g. the global rotation) when given.
+    """
     iterations = 0
     x = np.atleast_2d(starts)
+    costs = None
     if rigid_iterations:
-        # align every start rigidly first; then keep the best as the swarm
         res = gauss_newton(energy, x, lower, upper, rigid_iterations, tolerance, free=RIGID)
         x, costs = res.thetas, res.costs
         iterations += res.iterations
-    else:
+    if start_iterations:
+        res = gauss_newton(energy, x, lower, upper, start_iterations, tolerance)
+        x, costs = res.thetas, res.costs
+        iterations += res.iterations
+    if costs is None:
         costs = energy.cost(x)
-    order = np.argsort(costs)[:particles]
-    x = x[order]
+    if features is not None and min_distance > 0:
+        x = x[select_diverse(costs, features(x), particles, min_distance)]
+    else:
+        x = x[np.argsort(costs)[:particles]]
 
     def local_step(swarm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         res = gauss_newton(energy, swarm, lower, upper, steps_per_generation, tolerance)
@@ -65,6 +99,8 @@ def hybrid_search(
         iterations += (generations + 1) * steps_per_generation
     else:
         best = x[0]
+    if not refine_iterations:
+        return HybridResult(best, float(energy.cost(best[None])[0]), iterations, False)
     final = gauss_newton(energy, best[None], lower, upper, refine_iterations, tolerance)
     iterations += final.iterations
     converged = bool(final.converged[0])
