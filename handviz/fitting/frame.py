@@ -78,6 +78,7 @@ def build_energy(
     settings: FitSettings,
     previous: np.ndarray | None = None,
     before: np.ndarray | None = None,
+    sample_stride: int = 1,
 ) -> Energy:
     terms = [DataToModel(obs.subset, settings.huber_mm)]
     if settings.model_to_data_weight > 0:
@@ -87,6 +88,7 @@ def build_energy(
                 obs.image,
                 weight=settings.model_to_data_weight,
                 margin_mm=settings.free_space_margin_mm,
+                stride=sample_stride,
             )
         )
     if settings.collision_weight > 0:
@@ -197,6 +199,30 @@ def search_box(centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
+_FINGER_GROUPS = [
+    [INDEX[f"mcp_x_{f}"], INDEX[f"mcp_z_{f}"], INDEX[f"{'dip' if f == 'T' else 'pip'}_{f}"]]
+    for f in "TIMRL"
+]
+#: a finger's flexions tried afresh (fractions of their upper bounds)
+_FINGER_FLEXIONS = (0.0, 0.45, 0.9)
+
+
+def finger_restarts(
+    energy: Energy, theta: np.ndarray, settings: FitSettings, iterations: int = 5
+) -> tuple[np.ndarray, int]:
+    """Try each finger afresh, open, half and fully flexed, the rest as found: a swarm settles
+    the hand but can leave one finger in a wrong basin (curled where it is straight)."""
+    candidates = [theta]
+    for group in _FINGER_GROUPS:
+        flex = [group[0], group[2]]
+        for fraction in _FINGER_FLEXIONS:
+            c = theta.copy()
+            c[flex] = fraction * UPPER[flex]
+            candidates.append(c)
+    res = gauss_newton(energy, np.array(candidates), LOWER, UPPER, iterations, settings.tolerance)
+    return res.thetas[int(np.argmin(res.costs))], res.iterations
+
+
 #: starts whose hand orientations differ by less than about 25 degrees share a basin
 _DISTINCT_ROTATION = 2 * np.sqrt(2) * np.sin(np.deg2rad(25.0) / 2)
 
@@ -222,7 +248,7 @@ def global_search(
     rng = np.random.default_rng(settings.seed)
     stride = max(int(np.ceil(len(obs.subset) / settings.search_points)), 1)
     sparse = Observation(obs.points, obs.subset[::stride], obs.image)
-    search_energy = build_energy(data, sparse, settings)
+    search_energy = build_energy(data, sparse, settings, sample_stride=2)
     starts = global_starts(data, obs, settings.starts, rng)
     if extra_starts is not None:
         starts = np.concatenate([np.atleast_2d(extra_starts), starts])
@@ -242,10 +268,11 @@ def global_search(
         min_distance=_DISTINCT_ROTATION,
     )
     energy = build_energy(data, obs, settings)
+    theta, more = finger_restarts(energy, found.theta, settings)
     final = gauss_newton(
-        energy, found.theta[None], LOWER, UPPER, settings.refine_iterations, settings.tolerance
+        energy, theta[None], LOWER, UPPER, settings.refine_iterations, settings.tolerance
     )
-    iterations = found.iterations + final.iterations
+    iterations = found.iterations + more + final.iterations
     return final.thetas[0], float(final.costs[0]), iterations, bool(final.converged[0])
 
 

@@ -31,7 +31,10 @@ class ImageEvidence:
     u0: int  # crop origin in the full image
     v0: int
     mask: np.ndarray  # (h, w) bool: hand pixels
-    depth: np.ndarray  # (h, w) camera Z in mm of hand pixels, 0 where none
+    #: (h, w) camera Z (mm) of the nearest hand surface within a pixel of each pixel, 0 where
+    #: none: a model surface is in free space only when in front of all of them (at a depth
+    #: edge, as at a finger's outline over the palm, a pixel sees both)
+    depth: np.ndarray
     #: (2, h, w) row and column (crop coordinates) of the nearest hand pixel
     nearest: np.ndarray
 
@@ -54,7 +57,9 @@ class ImageEvidence:
         v0, v1 = max(rows.min() - margin, 0), min(rows.max() + margin + 1, mask.shape[0])
         u0, u1 = max(cols.min() - margin, 0), min(cols.max() + margin + 1, mask.shape[1])
         crop_mask = mask[v0:v1, u0:u1]
-        crop_depth = np.where(crop_mask, depth_mm[v0:v1, u0:u1], 0.0)
+        crop_depth = _nearest_surface(
+            crop_mask & (depth_mm[v0:v1, u0:u1] > 0), depth_mm[v0:v1, u0:u1]
+        )
         fx, fy, cx, cy = (float(v) for v in intrinsics)
         return cls(fx, fy, cx, cy, int(u0), int(v0), crop_mask, crop_depth, _nearest(crop_mask))
 
@@ -78,11 +83,12 @@ class ImageEvidence:
         depth = np.full((h, w), np.inf)
         np.minimum.at(depth, (rows, cols), z_cam)  # the surface nearest to the camera
         mask = np.isfinite(depth)
-        # close the gaps between sparse points, then take the hand as the filled silhouette
-        closed = ndimage.binary_closing(mask, iterations=1, border_value=0)
-        filled = ndimage.grey_closing(np.where(mask, depth, 0.0), size=3)
-        depth = np.where(mask, depth, np.where(closed, filled, 0.0))
-        return cls(f, f, 0.0, 0.0, u0, v0, closed, depth, _nearest(closed))
+        # A coarse pixel is hand when any point falls in it; the silhouette then grows by one
+        # pixel, as a model surface on the outline covers half a pixel beyond the points. The
+        # grown pixels have no depth (nothing to be in front of).
+        silhouette = ndimage.binary_dilation(mask, iterations=1)
+        depth = _nearest_surface(mask, depth)
+        return cls(f, f, 0.0, 0.0, u0, v0, silhouette, depth, _nearest(silhouette))
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """World points (..., 3) to crop pixel coordinates u, v (floats) and camera Z."""
@@ -90,6 +96,14 @@ class ImageEvidence:
         u = self.fx * points[..., 0] / z_cam + self.cx - self.u0
         v = self.fy * -points[..., 1] / z_cam + self.cy - self.v0
         return u, v, z_cam
+
+
+def _nearest_surface(valid: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """The smallest valid depth in each pixel's 3x3 neighbourhood (0 where there is none)."""
+    near = ndimage.minimum_filter(
+        np.where(valid, depth, np.inf), size=3, mode="constant", cval=np.inf
+    )
+    return np.where(np.isfinite(near), near, 0.0)
 
 
 def _nearest(mask: np.ndarray) -> np.ndarray:

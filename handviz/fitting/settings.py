@@ -45,7 +45,7 @@ class FitSettings:
     #: starting poses (orientation hypotheses x finger sets) aligned rigidly before the swarm
     starts: int = 64
     #: the search measures data-to-model on this many of the subset's points
-    search_points: int = 160
+    search_points: int = 200
 
     # -- tracking --------------------------------------------------------------------------
     #: a fit whose mean data-to-model residual exceeds this is a failure (mm)

@@ -94,21 +94,41 @@ class ModelToData:
         weight: float = 0.5,
         margin_mm: float = 4.0,
         huber_mm: float = 10.0,
+        stride: int = 1,
     ):
         self.image = image
-        self.local, self.normals, self.primitive = surface_samples(data)
+        local, normals, primitive = surface_samples(data)
+        # a coarser sampling (every stride-th sample of each primitive) for the global search
+        keep = np.concatenate(
+            [np.flatnonzero(primitive == k)[::stride] for k in np.unique(primitive)]
+        )
+        self.local, self.normals, self.primitive = local[keep], normals[keep], primitive[keep]
         self.segment = data.primitives.segment[self.primitive]
         self.margin = margin_mm
         self.huber_mm = huber_mm
         self.scale = np.sqrt(weight / len(self.local))
         self._segments2 = np.concatenate([self.segment, self.segment])
-        self._local_h = np.concatenate([self.local, np.ones((len(self.local), 1))], axis=1)
+        # samples grouped by primitive, padded to one length: one small matmul per primitive
+        counts = np.bincount(self.primitive, minlength=len(data.primitives.names))
+        width = counts.max()
+        slot = (
+            np.arange(len(self.primitive))
+            - np.concatenate([[0], np.cumsum(counts)[:-1]])[self.primitive]
+        )
+        padded = np.zeros((len(counts), 4, width))
+        padded_n = np.zeros((len(counts), 3, width))
+        padded[self.primitive, :3, slot] = self.local
+        padded[self.primitive, 3, slot] = 1.0
+        padded_n[self.primitive, :, slot] = self.normals
+        self._padded, self._padded_n = padded, padded_n
+        self._flat = self.primitive * width + slot  # where each sample sits in (K * width)
 
     def posed_samples(self, batch: PoseBatch) -> tuple[np.ndarray, np.ndarray]:
         """World sample points and normals (M, S, 3)."""
-        tf = batch.transforms[:, self.primitive]  # (M, S, 4, 4)
-        pts = (tf[..., :3, :] @ self._local_h[..., None])[..., 0]
-        nrm = (tf[..., :3, :3] @ self.normals[..., None])[..., 0]
+        tf = batch.transforms[:, :, :3, :]  # (M, K, 3, 4)
+        m = tf.shape[0]
+        pts = np.swapaxes(tf @ self._padded, 2, 3).reshape(m, -1, 3)[:, self._flat]
+        nrm = np.swapaxes(tf[..., :3] @ self._padded_n, 2, 3).reshape(m, -1, 3)[:, self._flat]
         return pts, nrm
 
     def evaluate(self, batch: PoseBatch, jacobian: bool) -> Rows:

@@ -1,0 +1,160 @@
+"""Fitting whole recordings: the task function behind `handviz fit`, and the fit file.
+
+:func:`fit_recording` is the one unit of work (one recording in, the file's content out), so a
+process pool here, or a cluster engine later, only has to map it over recordings.
+:func:`write_fit_file` writes the result atomically.
+
+The file: ``{"frames": [{"index", "theta", "joints", "residual_mm", "time_ms", "converged",
+...}, ...], "summary": {...}}``. A frame that cannot be fitted (no hand found) is
+``{"index": i, "error": "...", "converged": false}``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from handviz.fitting.frame import fit_frame
+from handviz.fitting.results import FitError, FitResult
+from handviz.fitting.settings import FitSettings
+from handviz.fitting.tracker import Tracker
+from handviz.model import HandModel
+from handviz.model.geometry import JOINT_NAMES
+
+FILE_VERSION = 1
+FINGERTIPS = np.array([JOINT_NAMES.index(f"{f}_tip") for f in "TIMRL"])
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class SegmentedDepth:
+    """The segmented depth image the model-to-data term reads: depth, hand mask, intrinsics."""
+
+    depth: np.ndarray
+    mask: np.ndarray
+    intrinsics: object
+
+
+def _ground_truth(recording, frame, index: int) -> np.ndarray | None:
+    theta = getattr(frame, "theta", None)
+    if theta is None:
+        all_theta = getattr(recording, "theta", None)
+        if all_theta is not None and len(all_theta) > index:
+            theta = all_theta[index]
+    return None if theta is None else np.asarray(theta, dtype=float)
+
+
+def fit_recording(
+    path: str | Path,
+    *,
+    track: bool = True,
+    settings: FitSettings | None = None,
+    progress: Progress | None = None,
+    calibrate: bool = False,
+    model: HandModel | None = None,
+    max_frames: int | None = None,
+) -> dict:
+    """Fit every frame of a recording; returns the content of its fit file.
+
+    ``track``: each frame starts from the previous fit (with failure detection and recovery);
+    otherwise every frame is searched on its own, from no initial pose. ``calibrate``: calibrate
+    the hand's scale on the first frame. ``progress(done, total)`` is called after each frame.
+    """
+    from handviz.depth import open_recording, segment_hand
+
+    settings = settings or FitSettings()
+    model = model or HandModel()
+    recording = open_recording(path)
+    total = len(recording) if max_frames is None else min(len(recording), max_frames)
+    tracker = Tracker(model, settings, calibrate=calibrate) if track else None
+    started = time.perf_counter()
+    frames: list[dict] = []
+    results: list[FitResult] = []
+    errors: list[np.ndarray] = []
+    for index in range(total):
+        frame = recording[index]
+        try:
+            segment = segment_hand(frame)
+            depth = SegmentedDepth(segment.depth, segment.mask, frame.intrinsics)
+            if tracker is not None:
+                result = tracker.update(segment.points, depth)
+            else:
+                result = fit_frame(segment.points, model, depth=depth, settings=settings)
+        except FitError as exc:
+            frames.append({"index": index, "error": str(exc), "converged": False})
+        else:
+            entry = result.to_json(index)
+            truth = _ground_truth(recording, frame, index)
+            if truth is not None:
+                err = np.linalg.norm(result.joints - model.forward_batch(truth[None])[0], axis=1)
+                entry["joint_error_mm"] = {
+                    "mean": round(float(err.mean()), 3),
+                    "fingertips": round(float(err[FINGERTIPS].mean()), 3),
+                }
+                errors.append(err)
+            frames.append(entry)
+            results.append(result)
+        if progress is not None:
+            progress(index + 1, total)
+    summary = _summary(path, frames, results, errors, track, calibrate, settings, started)
+    return {"version": FILE_VERSION, "frames": frames, "summary": summary}
+
+
+def _summary(path, frames, results, errors, track, calibrate, settings, started) -> dict:
+    fitted = len(results)
+    out: dict = {
+        "recording": str(path),
+        "mode": "track" if track else "per-frame",
+        "calibrated": bool(calibrate),
+        "frames": len(frames),
+        "fitted": fitted,
+        "failed": len(frames) - fitted,
+        "converged": sum(r.converged for r in results),
+        "recovered": sum(r.recovered for r in results),
+        "wall_time_s": round(time.perf_counter() - started, 3),
+    }
+    if fitted:
+        times = np.array([r.time_ms for r in results])
+        out.update(
+            scale=round(float(results[-1].scale), 4),
+            residual_mm={
+                "mean": round(float(np.mean([r.residual_mean_mm for r in results])), 3),
+                "median": round(float(np.median([r.residual_median_mm for r in results])), 3),
+            },
+            time_ms={
+                "mean": round(float(times.mean()), 2),
+                "median": round(float(np.median(times)), 2),
+            },
+        )
+    if errors:
+        err = np.array(errors)
+        out["joint_error_mm"] = {
+            "mean": round(float(err.mean()), 3),
+            "fingertips": round(float(err[:, FINGERTIPS].mean()), 3),
+        }
+    out["settings"] = settings.as_dict()
+    return out
+
+
+def write_fit_file(path: str | Path, content: dict) -> Path:
+    """Write a fit file atomically: a temporary file in the same folder, then a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(content, f, indent=1)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path

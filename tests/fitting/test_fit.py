@@ -1,0 +1,153 @@
+"""Fitting one frame, tracking, calibration: behaviour on synthetic frames of the model itself."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from handviz.fitting import FitError, FitResult, FitSettings, Tracker, calibrate_scale, fit_frame
+from handviz.model.geometry import JOINT_NAMES
+from handviz.model.parameters import LOWER, PARAMETER_NAMES, UPPER
+from tests.fitting.synthetic import KINECT, frame
+
+POSE = np.zeros(21)
+POSE[:3] = [20.0, -70.0, -620.0]
+POSE[3:6] = [15.0, 25.0, 20.0]
+POSE[[6, 8, 9, 11, 12, 14, 15, 17, 18, 19, 20]] = [20, 30, 20, 35, 15, 30, 25, 40, 30, 10, 45]
+
+
+def joint_error(model, result: FitResult, theta: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(result.joints - model.forward_batch(theta[None])[0], axis=1)
+
+
+def inside(theta: np.ndarray) -> bool:
+    return bool(np.all(theta >= LOWER) and np.all(theta <= UPPER))
+
+
+def test_noise_free_frame_from_a_nearby_start_recovers_the_pose(model):
+    pts, depth, mask = frame(model, POSE)
+    start = np.clip(POSE + np.random.default_rng(0).normal(scale=4.0, size=21), LOWER, UPPER)
+    assert joint_error(model, fit_frame(pts, model, init=start), POSE).mean() > 0  # sanity
+    result = fit_frame(pts, model, init=start)
+    assert joint_error(model, result, POSE).max() < 1.0
+    assert result.residual_median_mm < 0.1
+    assert result.converged and inside(result.theta)
+    # with the depth image for the model-to-data term the same
+    image = type("Seg", (), {"depth": depth, "mask": mask, "intrinsics": KINECT})()
+    init = dict(zip(PARAMETER_NAMES, start, strict=True))
+    with_image = fit_frame(pts, model, depth=image, init=init)
+    assert joint_error(model, with_image, POSE).max() < 1.0
+
+
+def test_results_stay_inside_the_ranges(model):
+    # a pose at the edges of the ranges, and a start outside them (clamped, not refused)
+    edge = POSE.copy()
+    edge[[9, 11, 16, 19]] = [UPPER[9], UPPER[11], UPPER[16], UPPER[19]]
+    pts, _, _ = frame(model, edge, noise_mm=2.0)
+    start = edge.copy()
+    start[[9, 11, 13]] = [120.0, 150.0, -20.0]
+    result = fit_frame(pts, model, init=start)
+    assert inside(result.theta)
+    assert joint_error(model, result, edge).mean() < 5.0
+
+
+def test_global_search_from_no_initial_pose(model):
+    pts, _, _ = frame(model, POSE, noise_mm=1.5)
+    pts = pts[np.random.default_rng(1).choice(len(pts), 1500, replace=False)]
+    result = fit_frame(pts, model)
+    assert inside(result.theta)
+    assert joint_error(model, result, POSE).mean() < 15.0
+    assert result.residual_mean_mm < 3.0
+
+
+@pytest.mark.parametrize(
+    "points, message",
+    [
+        (np.zeros((0, 3)), "empty"),
+        ([], "empty"),
+        (np.zeros((5, 3)) - [0, 0, 500], "5 points"),
+        (np.full((100, 3), np.nan), "empty"),
+        (np.zeros((100, 2)), "shape"),
+        ("abc", "(P, 3)"),
+    ],
+)
+def test_empty_or_tiny_cloud_is_a_clear_error(model, points, message):
+    with pytest.raises(FitError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        fit_frame(points, model)
+    with pytest.raises(ValueError):  # FitError is a ValueError: the CLI reports it in one line
+        Tracker(model).update(points)
+
+
+def test_points_behind_the_camera_are_refused(model):
+    pts = np.random.default_rng(0).normal(size=(200, 3)) * 30 + [0, 0, 400]
+    with pytest.raises(FitError, match="in front of the camera"):
+        fit_frame(pts, model)
+
+
+def test_result_json_is_the_file_format(model):
+    pts, _, _ = frame(model, POSE)
+    result = fit_frame(pts, model, init=POSE)
+    out = result.to_json(index=7)
+    assert out["index"] == 7
+    assert list(out["theta"]) == list(PARAMETER_NAMES)
+    assert list(out["joints"]) == list(JOINT_NAMES) and len(out["joints"]["I_tip"]) == 3
+    assert set(out["residual_mm"]) == {"mean", "median"}
+    assert isinstance(out["converged"], bool) and out["time_ms"] > 0
+
+
+def _sequence(model, n=8):
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    other = POSE.copy()
+    other[:6] += [15.0, 10.0, 20.0, 10.0, 15.0, 15.0]
+    other[[9, 11, 12, 14]] += [20.0, 30.0, 20.0, 30.0]
+    return np.clip(POSE + (other - POSE) * t, LOWER, UPPER)
+
+
+def test_tracker_follows_a_sequence_and_recovers_from_a_jump(model):
+    poses = _sequence(model)
+    tracker = Tracker(model)
+    for i, theta in enumerate(poses):
+        pts, _, _ = frame(model, theta, noise_mm=1.0, seed=i)
+        result = tracker.update(pts[::6])
+        assert inside(result.theta)
+        assert joint_error(model, result, theta).mean() < 4.0, f"frame {i}"
+    assert not result.recovered
+    # the hand jumps away and turns: tracking fails, the global search finds it again
+    jump = POSE.copy()
+    jump[:6] = [-60.0, -20.0, -700.0, -10.0, 120.0, 90.0]
+    pts, _, _ = frame(model, jump, noise_mm=1.0)
+    result = tracker.update(pts[::6])
+    assert result.recovered and tracker.recoveries == 1
+    assert joint_error(model, result, jump).mean() < 15.0
+
+
+def test_tracker_lost_hand_raises_and_searches_anew(model):
+    tracker = Tracker(model)
+    pts, _, _ = frame(model, POSE, noise_mm=1.0)
+    tracker.update(pts[::6])
+    assert tracker.previous is not None
+    with pytest.raises(FitError):
+        tracker.update(np.zeros((3, 3)))
+    assert tracker.previous is None  # the next frame is searched globally
+    tracker.update(pts[::6])
+    tracker.reset()
+    assert tracker.previous is None
+
+
+def test_scale_calibration_finds_the_hand_size(model):
+    big = model.with_scale(1.12)
+    pts, depth, mask = frame(big, POSE, noise_mm=1.0)
+    scaled, result = calibrate_scale(pts[::4], model, init=POSE)
+    assert abs(scaled.geometry.scale - 1.12) < 0.03
+    assert result.scale == pytest.approx(scaled.geometry.scale)
+    assert result.residual_median_mm < 1.5
+    plain = fit_frame(pts[::4], model, init=POSE)
+    assert result.residual_mean_mm < plain.residual_mean_mm
+
+
+def test_settings_are_checked():
+    with pytest.raises(ValueError, match="max_points"):
+        FitSettings(max_points=-1)
+    with pytest.raises(ValueError, match="scale_range"):
+        FitSettings(scale_range=(1.2, 0.9))
+    assert FitSettings().replace(particles=8).particles == 8
