@@ -75,10 +75,11 @@ class ImageEvidence:
         f = float(np.median(z_cam)) / pixel_mm
         u = f * points[:, 0] / z_cam
         v = f * -points[:, 1] / z_cam
-        u0 = int(np.floor(u.min())) - _CROP_MARGIN // 2
-        v0 = int(np.floor(v.min())) - _CROP_MARGIN // 2
-        cols = np.floor(u).astype(int) - u0
-        rows = np.floor(v).astype(int) - v0
+        cols, rows = np.floor(u + 0.5).astype(int), np.floor(v + 0.5).astype(int)
+        u0 = int(cols.min()) - _CROP_MARGIN // 2
+        v0 = int(rows.min()) - _CROP_MARGIN // 2
+        cols -= u0
+        rows -= v0
         h, w = rows.max() + _CROP_MARGIN // 2 + 1, cols.max() + _CROP_MARGIN // 2 + 1
         depth = np.full((h, w), np.inf)
         np.minimum.at(depth, (rows, cols), z_cam)  # the surface nearest to the camera
@@ -91,10 +92,14 @@ class ImageEvidence:
         return cls(f, f, 0.0, 0.0, u0, v0, silhouette, depth, _nearest(silhouette))
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """World points (..., 3) to crop pixel coordinates u, v (floats) and camera Z."""
+        """World points (..., 3) to crop coordinates u, v and camera Z.
+
+        Pixel centres are integers in the image (``u = fx X / Z + cx``); the crop coordinates
+        are shifted by half a pixel so that ``floor`` gives the pixel a point falls in.
+        """
         z_cam = np.maximum(-points[..., 2], 1e-3)
-        u = self.fx * points[..., 0] / z_cam + self.cx - self.u0
-        v = self.fy * -points[..., 1] / z_cam + self.cy - self.v0
+        u = self.fx * points[..., 0] / z_cam + (self.cx + 0.5 - self.u0)
+        v = self.fy * -points[..., 1] / z_cam + (self.cy + 0.5 - self.v0)
         return u, v, z_cam
 
 

@@ -1,8 +1,8 @@
 """Test data: depth images of the posed model by exact ray casting of its primitives.
 
 A pinhole camera at the world origin looking along -z (camera = (x, -y, -z) of the world), the
-same "projected-point" camera the fitting assumes. Each pixel's ray is intersected with every
-posed box and capped cylinder in their local frames.
+same "projected-point" camera the fitting assumes; pixel centres are integers. Each pixel's
+ray is intersected with every posed box and capped cylinder in their local frames.
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ def render_depth(model, theta, intrinsics=KINECT, shape=SHAPE):
     u0, u1 = int(max(u.min() - pad, 0)), int(min(u.max() + pad, shape[1]))
     v0, v1 = int(max(v.min() - pad, 0)), int(min(v.max() + pad, shape[0]))
     vv, uu = np.mgrid[v0:v1, u0:u1]
-    rays = np.stack([(uu + 0.5 - cx) / fx, -(vv + 0.5 - cy) / fy, -np.ones(uu.shape)], -1)
+    rays = np.stack([(uu - cx) / fx, -(vv - cy) / fy, -np.ones(uu.shape)], -1)
     rays = rays.reshape(-1, 3)
     prims = data.primitives
     t_best = np.full(len(rays), np.inf)
@@ -81,8 +81,8 @@ def backproject(depth, intrinsics=KINECT):
     fx, fy, cx, cy = intrinsics
     v, u = np.nonzero(depth)
     z = depth[v, u]
-    x = (u + 0.5 - cx) * z / fx
-    y = (v + 0.5 - cy) * z / fy
+    x = (u - cx) * z / fx
+    y = (v - cy) * z / fy
     return np.stack([x, -y, -z], axis=-1)
 
 

@@ -143,8 +143,8 @@ class ModelToData:
         on_hand = img.mask[row, col] & inside_crop
         off = facing & ~on_hand
         # the nearest hand pixel's centre, in full-image pixels, as a ray direction
-        a = (img.nearest[1, row, col] + 0.5 + img.u0 - img.cx) / img.fx
-        b = (img.nearest[0, row, col] + 0.5 + img.v0 - img.cy) / img.fy
+        a = (img.nearest[1, row, col] + img.u0 - img.cx) / img.fx
+        b = (img.nearest[0, row, col] + img.v0 - img.cy) / img.fy
         x_cam, y_cam = pts[..., 0], -pts[..., 1]
         observed = img.depth[row, col]
         limit = observed - self.margin
