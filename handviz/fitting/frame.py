@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from handviz.fitting.energies import Collision, DataToModel, Energy, ModelToData, Temporal
-from handviz.fitting.energies.data_to_model import nearest_distance
+from handviz.fitting.energies.data_to_model import beyond_wrist, nearest_distance
 from handviz.fitting.kinematics import ModelData, PoseBatch
 from handviz.fitting.observation import ImageEvidence, Observation
 from handviz.fitting.results import FitError, FitResult
@@ -79,8 +79,12 @@ def build_energy(
     previous: np.ndarray | None = None,
     before: np.ndarray | None = None,
     sample_stride: int = 1,
+    wrist_cut: bool = True,
 ) -> Energy:
-    terms = [DataToModel(obs.subset, settings.huber_mm)]
+    """The energy of a frame. ``wrist_cut=False`` keeps forearm points: the global search must,
+    or a wrong pose could hide the points it cannot explain behind its wrist."""
+    cut = settings.wrist_cut_mm if wrist_cut else None
+    terms = [DataToModel(obs.subset, settings.huber_mm, wrist_cut_mm=cut)]
     if settings.model_to_data_weight > 0:
         terms.append(
             ModelToData(
@@ -142,11 +146,11 @@ def _principal_orientations(points: np.ndarray) -> np.ndarray:
 
 
 def _grid_orientations() -> np.ndarray:
-    yaw = np.array([-50.0, 0.0, 50.0])
-    pitch = np.array([20.0, 90.0, 160.0])
-    roll = np.array([-20.0, 40.0, 100.0, 160.0])
-    g = np.stack(np.meshgrid(yaw, pitch, roll, indexing="ij"), axis=-1).reshape(-1, 3)
-    return g
+    """A grid over the ranges of yaw, pitch and roll (about 45 degrees apart)."""
+    yaw = np.array([-65.0, -22.0, 22.0, 65.0])
+    pitch = np.array([20.0, 70.0, 115.0, 160.0])
+    roll = np.array([-25.0, 15.0, 55.0, 95.0, 135.0, 175.0])
+    return np.stack(np.meshgrid(yaw, pitch, roll, indexing="ij"), axis=-1).reshape(-1, 3)
 
 
 def _finger_sets() -> np.ndarray:
@@ -168,27 +172,19 @@ def place_wrists(data: ModelData, thetas: np.ndarray, centroid: np.ndarray) -> n
     return out
 
 
-def global_starts(
-    data: ModelData, obs: Observation, n_starts: int, rng: np.random.Generator
-) -> np.ndarray:
-    """Starting poses (n_starts, 21) for the global search."""
+def global_starts(data: ModelData, obs: Observation, rng: np.random.Generator) -> np.ndarray:
+    """Starting poses (N, 21) for the global search: the principal-axis orientations with
+    jittered copies, and the orientation grid, each with the open and the half-closed hand."""
     principal = _principal_orientations(obs.points)
-    grid = _grid_orientations()
+    orient = [principal]
+    orient.extend(principal + rng.normal(scale=20.0, size=principal.shape) for _ in range(2))
+    orient = np.clip(
+        np.concatenate(orient + [_grid_orientations()]), LOWER[_ANGLES], UPPER[_ANGLES]
+    )
     fingers = _finger_sets()
-    orient = []
-    for o in principal:  # the principal guesses, and jittered copies of them
-        orient.append(o)
-        orient.extend(o + rng.normal(scale=20.0, size=(2, 3)))
-    orient = np.concatenate([np.array(orient), grid])
-    orient = np.clip(orient, LOWER[_ANGLES], UPPER[_ANGLES])
     starts = np.repeat(fingers[None], len(orient), axis=0)  # (O, F, 21)
     starts[:, :, _ANGLES] = orient[:, None, :]
-    starts = starts.reshape(-1, 21)
-    if len(starts) > n_starts:
-        n_principal = 3 * len(principal) * len(fingers)  # keep all the principal ones
-        rest = rng.choice(np.arange(n_principal, len(starts)), n_starts - n_principal, False)
-        starts = starts[np.concatenate([np.arange(n_principal), np.sort(rest)])]
-    return place_wrists(data, starts, obs.centroid)
+    return place_wrists(data, starts.reshape(-1, 21), obs.centroid)
 
 
 def search_box(centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -208,19 +204,30 @@ _FINGER_FLEXIONS = (0.0, 0.45, 0.9)
 
 
 def finger_restarts(
-    energy: Energy, theta: np.ndarray, settings: FitSettings, iterations: int = 5
+    energy: Energy, theta: np.ndarray, settings: FitSettings, iterations: int = 5, passes: int = 3
 ) -> tuple[np.ndarray, int]:
-    """Try each finger afresh, open, half and fully flexed, the rest as found: a swarm settles
-    the hand but can leave one finger in a wrong basin (curled where it is straight)."""
-    candidates = [theta]
-    for group in _FINGER_GROUPS:
-        flex = [group[0], group[2]]
-        for fraction in _FINGER_FLEXIONS:
-            c = theta.copy()
-            c[flex] = fraction * UPPER[flex]
-            candidates.append(c)
-    res = gauss_newton(energy, np.array(candidates), LOWER, UPPER, iterations, settings.tolerance)
-    return res.thetas[int(np.argmin(res.costs))], res.iterations
+    """Try each finger afresh, open, half and fully flexed, the rest as found, and keep the
+    best; again while that helps (one finger at a time, as a swarm settles the hand but can
+    leave a finger or two in a wrong basin, curled where it is straight)."""
+    cost = float(energy.cost(theta[None])[0])
+    done = 0
+    for _ in range(passes):
+        candidates = []
+        for group in _FINGER_GROUPS:
+            flex = [group[0], group[2]]
+            for fraction in _FINGER_FLEXIONS:
+                c = theta.copy()
+                c[flex] = fraction * UPPER[flex]
+                candidates.append(c)
+        res = gauss_newton(
+            energy, np.array(candidates), LOWER, UPPER, iterations, settings.tolerance
+        )
+        done += res.iterations
+        best = int(np.argmin(res.costs))
+        if res.costs[best] >= cost * (1.0 - 1e-3):
+            break
+        theta, cost = res.thetas[best], float(res.costs[best])
+    return theta, done
 
 
 #: starts whose hand orientations differ by less than about 25 degrees share a basin
@@ -246,10 +253,18 @@ def global_search(
     Returns the pose, its energy (without a temporal term), iterations and convergence.
     """
     rng = np.random.default_rng(settings.seed)
-    stride = max(int(np.ceil(len(obs.subset) / settings.search_points)), 1)
-    sparse = Observation(obs.points, obs.subset[::stride], obs.image)
-    search_energy = build_energy(data, sparse, settings, sample_stride=2)
-    starts = global_starts(data, obs, settings.starts, rng)
+
+    def sparser(n_points: int) -> Observation:
+        stride = max(int(np.ceil(len(obs.subset) / n_points)), 1)
+        return Observation(obs.points, obs.subset[::stride], obs.image)
+
+    search_energy = build_energy(
+        data, sparser(settings.search_points), settings, sample_stride=2, wrist_cut=False
+    )
+    rigid_energy = build_energy(
+        data, sparser(settings.search_points // 2), settings, sample_stride=3, wrist_cut=False
+    )
+    starts = global_starts(data, obs, rng)
     if extra_starts is not None:
         starts = np.concatenate([np.atleast_2d(extra_starts), starts])
     lo, hi = search_box(starts[:, :3].mean(axis=0))
@@ -266,9 +281,13 @@ def global_search(
         tolerance=settings.tolerance,
         features=rotation_features,
         min_distance=_DISTINCT_ROTATION,
+        rigid_energy=rigid_energy,
+        keep_after_rigid=settings.starts,
+    )
+    theta, more = finger_restarts(
+        build_energy(data, obs, settings, wrist_cut=False), found.theta, settings
     )
     energy = build_energy(data, obs, settings)
-    theta, more = finger_restarts(energy, found.theta, settings)
     final = gauss_newton(
         energy, theta[None], LOWER, UPPER, settings.refine_iterations, settings.tolerance
     )
@@ -279,10 +298,18 @@ def global_search(
 # -- results ----------------------------------------------------------------------------------
 
 
-def residual_stats(data: ModelData, theta: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Absolute distances (P,) of all points to the model in pose ``theta``."""
+def residual_stats(
+    data: ModelData, theta: np.ndarray, points: np.ndarray, wrist_cut_mm: float | None = None
+) -> np.ndarray:
+    """Absolute distances of the points to the model in pose ``theta``; those beyond the
+    wrist by more than ``wrist_cut_mm`` (forearm) are left out."""
     batch = PoseBatch.compute(data, theta[None])
-    return np.abs(nearest_distance(batch, points)[0])
+    dist = np.abs(nearest_distance(batch, points)[0])
+    if wrist_cut_mm is not None:
+        hand = ~beyond_wrist(batch, points, wrist_cut_mm)[0]
+        if hand.any():
+            dist = dist[hand]
+    return dist
 
 
 def is_failure(distances: np.ndarray, settings: FitSettings) -> bool:
@@ -306,7 +333,7 @@ def make_result(
     recovered: bool = False,
 ) -> FitResult:
     theta = np.clip(theta, LOWER, UPPER)  # the solver keeps to the box; make it exact
-    dist = residual_stats(data, theta, obs.points)
+    dist = residual_stats(data, theta, obs.points, settings.wrist_cut_mm)
     joints = PoseBatch.compute(data, theta[None]).joints()[0]
     return FitResult(
         theta=theta,

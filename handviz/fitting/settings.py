@@ -20,6 +20,9 @@ class FitSettings:
     # -- energy ------------------------------------------------------------------------------
     #: Huber threshold of the data-to-model residual (mm)
     huber_mm: float = 4.0
+    #: points farther than this beyond the wrist, along the hand, are forearm: data-to-model
+    #: and the reported residuals leave them out (mm; None keeps every point)
+    wrist_cut_mm: float | None = 15.0
     #: weight of model-to-data against data-to-model (each is a mean over its samples)
     model_to_data_weight: float = 0.5
     #: a model surface in front of the observed one by more than this is in free space (mm)
@@ -32,7 +35,7 @@ class FitSettings:
     collision_margin_mm: float = 1.0
 
     # -- local solver (damped Gauss-Newton with bounds) ------------------------------------
-    track_iterations: int = 8
+    track_iterations: int = 6
     refine_iterations: int = 25
     #: stop when the cost falls by less than this fraction in an iteration
     tolerance: float = 1e-4
@@ -42,7 +45,8 @@ class FitSettings:
     generations: int = 10
     #: Gauss-Newton steps each particle takes in each generation of the hybrid
     steps_per_generation: int = 2
-    #: starting poses (orientation hypotheses x finger sets) aligned rigidly before the swarm
+    #: of the starting poses (about 240 orientation hypotheses x finger sets), aligned rigidly
+    #: on half the search points, this many go on to a full alignment before the swarm
     starts: int = 64
     #: the search measures data-to-model on this many of the subset's points
     search_points: int = 200

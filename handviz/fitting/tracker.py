@@ -99,7 +99,7 @@ class Tracker:
         theta, cost, iters = res.thetas[0], float(res.costs[0]), res.iterations
         converged = bool(res.converged[0])
         recovered = False
-        if is_failure(residual_stats(data, theta, obs.points), s):
+        if is_failure(residual_stats(data, theta, obs.points, s.wrist_cut_mm), s):
             # lost: search globally (without the pull to the poses that failed), keep the better
             plain = build_energy(data, obs, s)
             found, found_cost, more, found_conv = global_search(

@@ -1,5 +1,7 @@
 """Data-to-model: every observed point's signed distance to the nearest primitive surface.
 
+Points beyond the wrist (a stub of forearm that segmentation kept) can be left out.
+
 The distance is the exact one of capped cylinders and boxes in their local frames
 (:mod:`handviz.model.sdf`), the minimum over the 16 primitives, under a Huber loss. Its
 derivative for a pose parameter is minus the surface normal dotted with the velocity the
@@ -40,15 +42,33 @@ def nearest_distance(batch: PoseBatch, points: np.ndarray) -> np.ndarray:
     return d.min(axis=1)
 
 
+def beyond_wrist(batch: PoseBatch, points: np.ndarray, cut_mm: float) -> np.ndarray:
+    """(M, P) bool: points more than ``cut_mm`` beyond the wrist, along the hand's axis.
+
+    The model ends at the wrist; a segmented hand often brings a stub of forearm along, which
+    would drag the palm towards it. Such points are left out of data-to-model.
+    """
+    palm = batch.frames[:, 0]
+    along = ((points[None] - palm[:, None, :3, 3]) * palm[:, None, :3, 1]).sum(-1)
+    return along < -cut_mm
+
+
 class DataToModel:
     """sum_i huber(d_i) / P over the points of the frame's subset."""
 
     name = "data_to_model"
 
-    def __init__(self, points: np.ndarray, huber_mm: float = 4.0, weight: float = 1.0):
+    def __init__(
+        self,
+        points: np.ndarray,
+        huber_mm: float = 4.0,
+        weight: float = 1.0,
+        wrist_cut_mm: float | None = None,
+    ):
         self.points = np.asarray(points, dtype=float)
         self.huber_mm = huber_mm
         self.scale = np.sqrt(weight / len(self.points))
+        self.wrist_cut_mm = wrist_cut_mm
 
     def evaluate(self, batch: PoseBatch, jacobian: bool) -> Rows:
         d_all, nearest, local = distances(batch, self.points)
@@ -56,6 +76,10 @@ class DataToModel:
         mi, pi = np.arange(m)[:, None], np.arange(p)[None, :]
         d = d_all[mi, nearest, pi]
         r, slope = huber(d, self.huber_mm)
+        if self.wrist_cut_mm is not None:
+            forearm = beyond_wrist(batch, self.points, self.wrist_cut_mm)
+            r = np.where(forearm, 0.0, r)
+            slope = np.where(forearm, 0.0, slope)
         if not jacobian:
             return Rows(r * self.scale)
         prims = batch.data.primitives

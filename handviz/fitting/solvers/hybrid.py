@@ -62,20 +62,29 @@ def hybrid_search(
     tolerance: float = 1e-4,
     features: Callable[[np.ndarray], np.ndarray] | None = None,
     min_distance: float = 0.0,
+    rigid_energy=None,
+    keep_after_rigid: int | None = None,
 ) -> HybridResult:
     """Search from ``starts`` (N, 21) inside the finite box [lower, upper].
 
     Every start is first aligned rigidly (``rigid_iterations``) and then in all parameters
     (``start_iterations``); the swarm is the best ``particles`` of them, chosen at least
-    ``min_distance`` apart in ``features`` (e.g. the global rotation) when given.
+    ``min_distance`` apart in ``features`` (e.g. the global rotation) when given. With
+    ``rigid_energy`` the rigid stage uses that (cheaper) energy and only the best
+    ``keep_after_rigid`` starts go on.
     """
     iterations = 0
     x = np.atleast_2d(starts)
     costs = None
     if rigid_iterations:
-        res = gauss_newton(energy, x, lower, upper, rigid_iterations, tolerance, free=RIGID)
+        # a cheaper energy (fewer points) may align the many starts; the best go on
+        coarse = rigid_energy or energy
+        res = gauss_newton(coarse, x, lower, upper, rigid_iterations, tolerance, free=RIGID)
         x, costs = res.thetas, res.costs
         iterations += res.iterations
+        if keep_after_rigid is not None and len(x) > keep_after_rigid:
+            x = x[np.argsort(costs)[:keep_after_rigid]]
+            costs = None
     if start_iterations:
         res = gauss_newton(energy, x, lower, upper, start_iterations, tolerance)
         x, costs = res.thetas, res.costs
