@@ -79,7 +79,9 @@ CONVENTIONS = schemas.Conventions(
         "are little, ring, middle, index, thumb (a right hand)"
     ),
     camera_to_world="(x, y, z)_world = (X, -Y, -Z)_camera (OpenCV camera frame, mm)",
-    palm_rotation="Ry(pitch) Rx(yaw) Rz(roll); SciPy Rotation.from_euler('zxy', [roll, yaw, pitch])",
+    palm_rotation=(
+        "Ry(pitch) Rx(yaw) Rz(roll); SciPy Rotation.from_euler('zxy', [roll, yaw, pitch])"
+    ),
     dip_per_pip=DIP_PER_PIP,
     parameter_order=list(PARAMETER_NAMES),
 )
@@ -287,8 +289,10 @@ def create_app(
         responses={
             200: {
                 "description": "the posed model as a file (GLB by default, OBJ or PLY)",
-                "content": {ct: {"schema": {"type": "string", "format": "binary"}}
-                            for ct in sorted(set(MESH_FORMATS.values()))},
+                "content": {
+                    ct: {"schema": {"type": "string", "format": "binary"}}
+                    for ct in sorted(set(MESH_FORMATS.values()))
+                },
             },
             **_ERRORS,
         },  # fmt: skip
@@ -377,3 +381,15 @@ def _openapi(app: FastAPI) -> dict:
         components[model.__name__] = js
     app.openapi_schema = schema
     return schema
+
+
+#: Settings of :func:`app_from_env`, which worker processes use (they cannot share objects).
+ENV_CORS_ORIGINS = "HANDVIZ_API_CORS_ORIGINS"
+ENV_MAX_BATCH = "HANDVIZ_API_MAX_BATCH"
+
+
+def app_from_env() -> FastAPI:
+    """The app with settings from the environment: origins space-separated, a batch limit."""
+    origins = os.environ.get(ENV_CORS_ORIGINS, "").split()
+    max_batch = int(os.environ.get(ENV_MAX_BATCH, DEFAULT_MAX_BATCH))
+    return create_app(cors_origins=origins, max_batch=max_batch)
