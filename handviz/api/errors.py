@@ -13,6 +13,7 @@ import math
 from pydantic import ValidationError
 from pydantic_core import to_json
 from starlette.exceptions import HTTPException
+from starlette.middleware.cors import CORSMiddleware
 from starlette.requests import Request
 from starlette.responses import Response
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -180,3 +181,22 @@ class BodyLimitMiddleware:
             if started:
                 raise
             await self._too_large()(scope, receive, send)
+
+
+class JSONCORSMiddleware(CORSMiddleware):
+    """Starlette's CORS middleware, with its refusals of a preflight as JSON like every error."""
+
+    def preflight_response(self, request_headers) -> Response:
+        response = super().preflight_response(request_headers)
+        if response.status_code < 400:
+            return response
+        refused = json_error(
+            response.status_code,
+            "cors_refused",
+            f"{response.body.decode()}: origin {request_headers.get('origin')!r} may not call "
+            "this service from a browser (the server's --cors-origin setting)",
+        )
+        for key, value in response.headers.items():
+            if key not in ("content-type", "content-length"):
+                refused.headers[key] = value
+        return refused

@@ -74,7 +74,8 @@ _SCALE_DOC = (
 
 
 class _HandOptions(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # strict: "clamp": "yes" or "scale": "1.2" are mistakes to report, not to guess at
+    model_config = ConfigDict(extra="forbid", strict=True)
     clamp: bool = Field(False, description="clamp values into their ranges instead of an error")
     geometry: HandGeometry | None = Field(None, description=_GEOMETRY_DOC)
     scale: Scale | None = Field(None, description=_SCALE_DOC)

@@ -25,13 +25,18 @@ from fastapi.openapi.utils import get_openapi
 from fastapi.responses import HTMLResponse
 from pydantic import BaseModel, ValidationError
 from pydantic_core import to_json
-from starlette.middleware.cors import CORSMiddleware
 from starlette.responses import Response
 from starlette.staticfiles import StaticFiles
 
 from handviz import __version__
 from handviz.api import schemas
-from handviz.api.errors import ApiError, BodyLimitMiddleware, install_handlers, validation_error
+from handviz.api.errors import (
+    ApiError,
+    BodyLimitMiddleware,
+    JSONCORSMiddleware,
+    install_handlers,
+    validation_error,
+)
 from handviz.model import PARAMETERS, HandModel
 from handviz.model.geometry import JOINT_NAMES, SEGMENT_NAMES
 from handviz.model.mesh import MESH_FORMATS, export_mesh
@@ -225,7 +230,7 @@ def create_app(
     app.add_middleware(BodyLimitMiddleware, max_bytes=max_body_bytes)
     if cors_origins:
         app.add_middleware(
-            CORSMiddleware,
+            JSONCORSMiddleware,
             allow_origins=list(cors_origins),
             allow_methods=["GET", "POST"],
             allow_headers=["Content-Type"],
