@@ -115,7 +115,9 @@ class FKBatchRequest(_HandOptions):
     ] = Field(min_length=1, description=f"poses, each the 21 values in the seed's order: {_ORDER}")
 
 
-Vec3 = tuple[float, float, float]
+# a list of 3 rather than a tuple: schemathesis mis-reads the tuple's prefixItems when nested
+# under additionalProperties
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Matrix4 = Annotated[
     list[list[float]], Field(description="4x4 homogeneous transform, rows; mm, world frame")
 ]

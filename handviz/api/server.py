@@ -7,6 +7,7 @@ port 0 gives a free port whose number is known at once.
 from __future__ import annotations
 
 import errno
+import signal
 import socket
 import threading
 import time
@@ -152,6 +153,9 @@ def serve(
     )
     if on_ready:
         on_ready(url_for(host, real_port))
+    # uvicorn shuts down cleanly on Ctrl-C or SIGTERM, then re-raises the signal; a stop the user
+    # asked for is a normal end of the command (exit status 0), with one or many workers alike
+    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         if workers > 1:
             from uvicorn.supervisors import Multiprocess
@@ -159,5 +163,12 @@ def serve(
             Multiprocess(config, sockets=[sock]).run()
         else:
             uvicorn.Server(config).run(sockets=[sock])
+    except KeyboardInterrupt:
+        pass
     finally:
+        signal.signal(signal.SIGTERM, previous)
         sock.close()
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt

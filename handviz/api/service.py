@@ -335,7 +335,19 @@ def _batch_answer(hand: HandModel, thetas: list, clamp: bool) -> bytes:
 
 
 def _mesh_bytes(hand: HandModel, theta: np.ndarray, file_type: str) -> bytes:
-    return export_mesh(hand.mesh(theta), file_type)
+    mesh = hand.mesh(theta)
+    # a valid but huge wrist position (say 1e300 mm) has no 32-bit float for the file to hold
+    with np.errstate(over="ignore"):
+        representable = np.isfinite(mesh.vertices.astype(np.float32)).all()
+    if not representable:
+        raise ApiError(
+            422,
+            "not_representable",
+            "the posed mesh has coordinates beyond the 32-bit float range of mesh files "
+            f"(largest |coordinate| {np.abs(mesh.vertices).max():.3g} mm); move the wrist "
+            "(x, y, z) nearer the origin",
+        )
+    return export_mesh(mesh, file_type)
 
 
 def _page(name: str) -> Path:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from handviz.api import create_app
+from handviz.api.schemas import FKBatchResponse
 from handviz.model import JOINT_NAMES
 from tests.api.conftest import TestClient
 from tests.conftest import random_poses
@@ -15,6 +16,7 @@ def test_batch_equals_forward_batch(client, model):
     r = client.post("/fk/batch", json={"thetas": thetas.tolist()})
     assert r.status_code == 200, r.text
     answer = r.json()
+    FKBatchResponse.model_validate(answer)
     assert answer["count"] == 64
     assert answer["joint_names"] == list(JOINT_NAMES)
     joints = np.array(answer["joints"])

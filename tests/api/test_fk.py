@@ -6,11 +6,13 @@ import numpy as np
 import pytest
 
 from handviz import HandModel
+from handviz.api.schemas import FKResponse
 from handviz.model import JOINT_NAMES, PARAMETER_NAMES, SEGMENT_NAMES, HandGeometry
 from tests.conftest import random_poses
 
 
 def assert_same_pose(answer: dict, pose) -> None:
+    FKResponse.model_validate(answer)  # the documented response schema
     assert list(answer["joints"]) == list(JOINT_NAMES)
     assert list(answer["frames"]) == list(SEGMENT_NAMES)
     joints = np.array([answer["joints"][n] for n in JOINT_NAMES])

@@ -89,3 +89,11 @@ def test_mesh_of_a_scaled_hand_is_bigger(client):
     big = client.post("/mesh", json={"format": "ply", "scale": 2.0}).content
     ext = [trimesh.load(io.BytesIO(b), file_type="ply").extents for b in (small, big)]
     np.testing.assert_allclose(ext[1] / ext[0], 4.0, rtol=1e-6)
+
+
+def test_mesh_too_far_away_for_32_bit_floats_is_refused(client):
+    r = client.post("/mesh", json={"theta": {"x": 1e300}})
+    assert r.status_code == 422 and r.json()["error"] == "not_representable"
+    assert "x, y, z" in r.json()["detail"]
+    # forward kinematics itself is fine there (the positions are unbounded)
+    assert client.post("/fk", json={"theta": {"x": 1e300}}).json()["joints"]["wrist"][0] == 1e300
