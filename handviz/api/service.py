@@ -12,6 +12,7 @@ from __future__ import annotations
 import gc
 import logging
 import os
+import threading
 from collections.abc import Sequence
 from contextlib import contextmanager
 from functools import lru_cache
@@ -64,6 +65,7 @@ _ERRORS = {
         "description": "a value is out of range, not finite, of the wrong type or unknown",
     },
 }
+_BINARY = {"schema": {"type": "string", "format": "binary"}}
 _REQUEST_MODELS = (schemas.FKRequest, schemas.FKBatchRequest, schemas.MeshRequest)
 
 DESCRIPTION = """\
@@ -96,17 +98,33 @@ def _json(content: object, status: int = 200) -> Response:
     return Response(to_json(content), status_code=status, media_type="application/json")
 
 
+_gc_lock = threading.Lock()
+_gc_pausers = 0
+_gc_was_enabled = True
+
+
 @contextmanager
-def _no_gc():
-    # Nested tolist() of a large array makes hundreds of thousands of small lists; the cyclic
-    # collector would walk them again and again (they hold only floats, no cycles).
-    enabled = gc.isenabled()
-    gc.disable()
+def _gc_paused():
+    """No cyclic garbage collection while a large batch is decoded, computed and encoded.
+
+    A 10,000-pose batch makes some 200,000 small lists (in, and out by ``tolist()``); each one
+    counts towards the collector's thresholds, so it would walk the whole heap again and again
+    (3 to 6 times the batch's own cost, measured). They hold only floats: no cycles to find.
+    A counter keeps overlapping batches in threads from turning it back on early.
+    """
+    global _gc_pausers, _gc_was_enabled
+    with _gc_lock:
+        if _gc_pausers == 0:
+            _gc_was_enabled = gc.isenabled()
+            gc.disable()
+        _gc_pausers += 1
     try:
         yield
     finally:
-        if enabled:
-            gc.enable()
+        with _gc_lock:
+            _gc_pausers -= 1
+            if _gc_pausers == 0 and _gc_was_enabled:
+                gc.enable()
 
 
 def _is_json(content_type: str) -> bool:
@@ -116,8 +134,8 @@ def _is_json(content_type: str) -> bool:
     )
 
 
-async def read_body(request: Request, model: type[BaseModel]) -> BaseModel:
-    """The request body validated once from its JSON bytes, or an ApiError naming the problem."""
+async def read_json_bytes(request: Request, model: type[BaseModel]) -> bytes:
+    """The raw body of a JSON request, or an ApiError (wrong content type, no body)."""
     content_type = request.headers.get("content-type")
     if content_type and not _is_json(content_type):
         raise ApiError(
@@ -126,10 +144,19 @@ async def read_body(request: Request, model: type[BaseModel]) -> BaseModel:
     body = await request.body()
     if not body.strip():
         raise ApiError(422, "empty_body", f"the request needs a JSON body ({model.__name__})")
+    return body
+
+
+def parse_body(body: bytes, model: type[BaseModel]) -> BaseModel:
+    """Validate once, straight from the JSON bytes (no intermediate Python objects)."""
     try:
         return model.model_validate_json(body)
     except ValidationError as exc:
         raise validation_error(exc) from None
+
+
+async def read_body(request: Request, model: type[BaseModel]) -> BaseModel:
+    return parse_body(await read_json_bytes(request, model), model)
 
 
 def _pose_answer(pose) -> bytes:
@@ -264,29 +291,24 @@ def create_app(
     @app.post(
         "/fk/batch",
         response_model=schemas.FKBatchResponse,
-        responses=_ERRORS,
+        responses={200: {"content": {"application/octet-stream": _BINARY}}, **_ERRORS},
         openapi_extra=_body_doc(schemas.FKBatchRequest),
         summary=f"joint positions of many poses (at most {max_batch} a request)",
         description=(
             f"Up to **{max_batch}** poses a request (413 with the limit above it). The answer "
-            "holds the joint names once and the joints as an N x 20 x 3 array (mm)."
+            "holds the joint names once and the joints as an N x 20 x 3 array (mm). With "
+            "`Accept: application/octet-stream` the joints come as raw little-endian float64 "
+            "(N x 20 x 3, C order; `numpy.frombuffer(body).reshape(-1, 20, 3)`), the shape in "
+            "the `X-Handviz-Shape` header, the clamped names in `X-Handviz-Clamped`."
         ),
     )
     async def fk_batch(request: Request) -> Response:
-        req = await read_body(request, schemas.FKBatchRequest)
-        if len(req.thetas) > max_batch:
-            raise ApiError(
-                413,
-                "batch_too_large",
-                f"{len(req.thetas)} poses is more than the limit of {max_batch} a request",
-                limit=max_batch,
-            )
-        hand = models.for_request(req)
-        # a large batch takes tens of ms: off the event loop, so other requests go on
-        return Response(
-            await run_in_threadpool(_batch_answer, hand, req.thetas, req.clamp),
-            media_type="application/json",
-        )
+        body = await read_json_bytes(request, schemas.FKBatchRequest)
+        binary = _wants_binary(request.headers.get("accept", ""))
+        # tens of ms for a large batch: in the thread pool, so other requests go on meanwhile
+        answer, headers = await run_in_threadpool(_batch_answer, models, body, max_batch, binary)
+        media = "application/octet-stream" if binary else "application/json"
+        return Response(answer, media_type=media, headers=headers)
 
     @app.post(
         "/mesh",
@@ -319,19 +341,36 @@ def create_app(
     return app
 
 
-def _batch_answer(hand: HandModel, thetas: list, clamp: bool) -> bytes:
-    arr, clamped = prepare_thetas(thetas, clamp)
-    joints = hand.forward_batch(arr)  # prepare_thetas again inside: a vectorised check, cheap
-    with _no_gc():
-        nested = joints.tolist()
-    return to_json(
-        {
+def _wants_binary(accept: str) -> bool:
+    return "application/octet-stream" in accept and "application/json" not in accept
+
+
+def _batch_answer(
+    models: _Models, body: bytes, max_batch: int, binary: bool = False
+) -> tuple[bytes, dict[str, str]]:
+    with _gc_paused():
+        req = parse_body(body, schemas.FKBatchRequest)
+        if len(req.thetas) > max_batch:
+            raise ApiError(
+                413,
+                "batch_too_large",
+                f"{len(req.thetas)} poses is more than the limit of {max_batch} a request",
+                limit=max_batch,
+            )
+        arr, clamped = prepare_thetas(req.thetas, req.clamp)
+        joints = models.for_request(req).forward_batch(arr)  # checks again: vectorised, cheap
+        if binary:
+            headers = {"X-Handviz-Shape": ",".join(map(str, joints.shape))}
+            if clamped:
+                headers["X-Handviz-Clamped"] = ",".join(clamped)
+            return np.ascontiguousarray(joints, dtype="<f8").tobytes(), headers
+        answer = {
             "count": len(arr),
             "joint_names": list(JOINT_NAMES),
-            "joints": nested,
+            "joints": joints.tolist(),
             "clamped": clamped,
         }
-    )
+        return to_json(answer), {}
 
 
 def _mesh_bytes(hand: HandModel, theta: np.ndarray, file_type: str) -> bytes:

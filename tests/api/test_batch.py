@@ -72,3 +72,47 @@ def test_batch_shapes_are_checked(client):
         r = client.post("/fk/batch", json={"thetas": thetas})
         assert r.status_code == 422, (thetas, r.text)
         assert word in r.json()["detail"], r.json()
+
+
+def test_batch_pauses_the_collector_only_while_it_runs(client):
+    import gc
+
+    from handviz.api.service import _gc_paused
+
+    assert gc.isenabled()
+    assert client.post("/fk/batch", json={"thetas": [[0.0] * 21] * 10}).status_code == 200
+    assert gc.isenabled()
+    # overlapping pauses (batches in several threads): on again only when the last one ends
+    with _gc_paused():
+        with _gc_paused():
+            assert not gc.isenabled()
+        assert not gc.isenabled()
+    assert gc.isenabled()
+    # a program that turned the collector off itself keeps it off
+    gc.disable()
+    try:
+        assert client.post("/fk/batch", json={"thetas": [[0.0] * 21]}).status_code == 200
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
+
+
+def test_batch_as_raw_float64(client, model):
+    thetas = random_poses(30, 8)
+    thetas[4, 11] = 150.0
+    r = client.post(
+        "/fk/batch",
+        json={"thetas": thetas.tolist(), "clamp": True},
+        headers={"Accept": "application/octet-stream"},
+    )
+    assert r.status_code == 200
+    assert r.headers["content-type"] == "application/octet-stream"
+    assert r.headers["x-handviz-shape"] == "30,20,3"
+    assert r.headers["x-handviz-clamped"] == "pip_I"
+    joints = np.frombuffer(r.content, dtype="<f8").reshape(30, 20, 3)
+    np.testing.assert_array_equal(joints, model.forward_batch(thetas, clamp=True))
+    # errors stay JSON whatever was asked for
+    r = client.post(
+        "/fk/batch", json={"thetas": [[500.0] * 21]}, headers={"Accept": "application/octet-stream"}
+    )
+    assert r.status_code == 422 and r.json()["error"] == "out_of_range"
