@@ -34,7 +34,12 @@ class ApiError(Exception):
         self.extra = extra
 
 
+_MAX_DETAIL = 2000
+
+
 def json_error(status: int, error: str, detail: str, **extra: object) -> Response:
+    if len(detail) > _MAX_DETAIL:  # e.g. 50,000 unknown names: say it, don't echo them all
+        detail = detail[:_MAX_DETAIL] + f"... ({len(detail) - _MAX_DETAIL} more characters)"
     body = {"detail": detail, "error": error, **{k: v for k, v in extra.items() if v is not None}}
     return Response(to_json(body), status_code=status, media_type="application/json")
 

@@ -188,3 +188,12 @@ def test_malformed_http_does_not_stop_the_server(live_server):
         reply = s.recv(1000)
     assert reply.startswith(b"HTTP/1.1 4")
     assert httpx.get(live_server.url + "/health").status_code == 200
+
+
+def test_huge_bad_bodies_get_short_answers(client):
+    r = client.post("/fk", json={"theta": {f"k{i}": 1 for i in range(20000)}})
+    body = check_error(r, 422, "unknown_parameter", "'k0'", "more characters")
+    assert len(r.content) < 3000 and body["parameter"] == "k0"
+    deep = b"[" * 100_000 + b"]" * 100_000
+    r = client.post("/fk", content=deep, headers={"content-type": "application/json"})
+    check_error(r, 400, "invalid_json", "recursion")
