@@ -282,6 +282,7 @@ def main() -> None:
     ap.add_argument("--url", help="an already running service on loopback (default: start one)")
     args = ap.parse_args()
 
+    load_before = os.getloadavg()[0]  # other work on the machine skews every figure below
     proc = None
     if args.url:
         url = args.url.rstrip("/")
@@ -302,7 +303,8 @@ def main() -> None:
             stop_server(proc)
 
     print(f"server: {url} ({'started here, ' if proc else ''}{args.workers} worker(s)); "
-          f"{os.cpu_count()} cores shared with the load generator")  # fmt: skip
+          f"{os.cpu_count()} cores shared with the load generator; load average before "
+          f"{load_before:.1f}")  # fmt: skip
     print(f"POST /fk body: {len(body)} bytes (21 named values)")
     print()
     print(f"/fk at {args.connections} connections, {args.duration:.0f} s, {load['tool']}: "
