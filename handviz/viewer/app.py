@@ -30,7 +30,7 @@ from handviz.viewer.playback import (
     Player,
     RecordingFeed,
     ViewFrame,
-    frame_points,
+    prepare_frame,
 )
 from handviz.viewer.pose import PosePanel
 from handviz.viewer.scene import SceneDrawing, distance_colours
@@ -258,7 +258,7 @@ class ViewerApp:
             if truth is not None:
                 wrist = np.asarray(truth[:3], dtype=float)
             else:
-                pts = self._prepare_points(feed.frame(0))
+                pts = self._prepare_points(feed.frame(0)).fit_points
                 if len(pts) == 0:
                     return
                 wrist = np.median(pts, axis=0) - np.array([0.0, 90.0, 0.0])
@@ -272,8 +272,8 @@ class ViewerApp:
             self.store.set(self.home, "home")
         self.scene.set_camera_home(wrist)
 
-    def _prepare_points(self, raw: Any) -> np.ndarray:
-        return frame_points(
+    def _prepare_points(self, raw: Any):
+        return prepare_frame(
             raw,
             self.backends.segment_hand,
             bool(self.hand_only.value),
@@ -291,7 +291,7 @@ class ViewerApp:
         if feed is not None:
             self.playback.frame_shown(feed, frame, self.player.playing)
         if self.fitting.track.value and self.backends.has_fitting:
-            self.fit_worker.submit(FitJob("track", frame.index, frame.points, frame.raw, None))
+            self.fit_worker.submit(self._job("track", frame, None))
 
     def _source_failed(self, name: str, exc: BaseException) -> None:
         self.notify(None, f"Source {name!r} stopped", _reason(exc) + " The viewer keeps serving.")
@@ -360,21 +360,29 @@ class ViewerApp:
         if frame is None:
             self.notify(client, "Nothing to fit", "Open a recording or a source first.")
             return "no frame"
+        if frame.fit_points is not None and len(frame.fit_points) == 0:
+            self.fitting.status.content = f"Frame {frame.index}: {frame.note or 'no points'}."
+            return "no points"
         init = self.store.theta if self.fitting.from_current.value else None
-        outcome = self.fit_worker.submit(FitJob("fit", frame.index, frame.points, frame.raw, init))
+        job = self._job("fit", frame, init)
+        outcome = self.fit_worker.submit(job)
         if outcome == "busy":
             self.fitting.status.content = "A fit is already running; wait for it to finish."
         else:
-            n = len(frame.points)
+            n = len(job.points)
             self.fitting.status.content = f"Fitting frame {frame.index} ({n:,} points)…"
         return outcome
+
+    @staticmethod
+    def _job(kind: str, frame: ViewFrame, init: np.ndarray | None) -> FitJob:
+        points = frame.points if frame.fit_points is None else frame.fit_points
+        return FitJob(kind, frame.index, points, frame.fit_depth, init)
 
     def _on_track_toggle(self, event: viser.GuiEvent) -> None:
         self._tracker = None
         self._last_tracked = -2
         if event.target.value and self.current is not None and not self.player.playing:
-            f = self.current
-            self.fit_worker.submit(FitJob("track", f.index, f.points, f.raw, None))
+            self.fit_worker.submit(self._job("track", self.current, None))
 
     def _run_fit(self, job: FitJob) -> Any:
         if job.kind == "track" and self.backends.tracker_factory is not None:

@@ -22,14 +22,36 @@ DEFAULT_MAX_POINTS = 20_000
 
 
 @dataclass(frozen=True)
+class FitInput:
+    """The segmented depth image the fitter's model-to-data term reads."""
+
+    depth: np.ndarray  # (H, W) mm, 0 outside the hand
+    mask: np.ndarray  # (H, W) bool
+    intrinsics: Any
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """A frame's points: thinned for drawing, and what the fitter gets."""
+
+    points: np.ndarray  # (N, 3) world mm, drawn
+    fit_points: np.ndarray  # (P, 3) world mm: the hand's points (every one) for the fitter
+    fit_depth: FitInput | None
+    note: str = ""  # e.g. why no hand was found
+
+
+@dataclass(frozen=True)
 class ViewFrame:
     """One frame as the viewer uses it."""
 
     index: int
     time_s: float
-    points: np.ndarray  # (N, 3) world mm: what is drawn and fitted
-    raw: Any  # the source's frame object (a DepthFrame), handed to the fitter as ``depth``
+    points: np.ndarray  # (N, 3) world mm: what is drawn
+    raw: Any  # the source's frame object (a DepthFrame)
     theta_truth: np.ndarray | None  # ground truth of this frame, if the recording has it
+    fit_points: np.ndarray | None = None  # what a fit uses (default: ``points``)
+    fit_depth: FitInput | None = None
+    note: str = ""
 
 
 class RecordingFeed:
@@ -84,7 +106,14 @@ class LiveFeed:
         self._t0: float | None = None
 
     def read(self) -> tuple[int, float, Any]:
-        raw = self._read()
+        try:
+            raw = self._read()
+        except StopIteration:
+            # handviz.depth's sources end a failed stream with StopIteration and keep the reason
+            error = getattr(self.source, "error", None)
+            if error is not None:
+                raise error from None
+            raise
         if raw is None:
             raise StopIteration
         now = time.monotonic()
@@ -102,28 +131,48 @@ class LiveFeed:
                 return
 
 
-def frame_points(
+def thin(points: np.ndarray, max_points: int) -> np.ndarray:
+    """Every k-th point, at most ``max_points`` (0: all): a still scene does not flicker."""
+    if max_points > 0 and len(points) > max_points:
+        points = points[:: int(np.ceil(len(points) / max_points))]
+    return points
+
+
+def all_points(raw: Any) -> np.ndarray:
+    """Every world point (mm) of a frame: a DepthFrame's back-projection, or an array."""
+    if isinstance(raw, np.ndarray):
+        return raw.reshape(-1, 3)
+    pts = raw.points
+    return np.asarray(pts() if callable(pts) else pts).reshape(-1, 3)
+
+
+def prepare_frame(
     raw: Any,
     segment_hand: Callable[[Any], Any] | None,
     hand_only: bool,
     max_points: int,
-) -> np.ndarray:
-    """World points (mm) of a frame: the segmented hand where asked and possible, thinned.
+) -> Prepared:
+    """Cut the hand out where asked and possible; thin the points for drawing.
 
-    Thinning takes every k-th point, so a still scene does not flicker from frame to frame.
+    The fitter gets every point of the hand and the segmented depth image (as
+    ``handviz fit`` gives them); without segmentation it gets the frame's points.
     """
     if hand_only and segment_hand is not None and hasattr(raw, "depth"):
-        pts = np.asarray(segment_hand(raw).points)
-    elif isinstance(raw, np.ndarray):
-        pts = raw
-    else:
-        pts = raw.points
-        pts = np.asarray(pts() if callable(pts) else pts)
-    pts = pts.reshape(-1, 3)
-    if max_points > 0 and len(pts) > max_points:
-        stride = int(np.ceil(len(pts) / max_points))
-        pts = pts[::stride]
-    return pts
+        try:
+            seg = segment_hand(raw)
+        except Exception as exc:  # no hand in this frame: show it whole, say why
+            pts = all_points(raw)
+            return Prepared(thin(pts, max_points), np.zeros((0, 3)), None, f"no hand found: {exc}")
+        hand = np.asarray(seg.points).reshape(-1, 3)
+        depth = FitInput(seg.depth, seg.mask, raw.intrinsics)
+        return Prepared(thin(hand, max_points), hand, depth)
+    pts = all_points(raw)
+    return Prepared(thin(pts, max_points), pts, None)
+
+
+def frame_points(raw, segment_hand, hand_only: bool, max_points: int) -> np.ndarray:
+    """The drawn points of a frame (see :func:`prepare_frame`)."""
+    return prepare_frame(raw, segment_hand, hand_only, max_points).points
 
 
 class Player:
@@ -133,7 +182,7 @@ class Player:
         self,
         on_frame: Callable[[ViewFrame], None],
         on_error: Callable[[str, BaseException], None],
-        prepare: Callable[[Any], np.ndarray],
+        prepare: Callable[[Any], Prepared | np.ndarray],
         on_state: Callable[[], None] = lambda: None,
     ):
         self._on_frame = on_frame
@@ -287,15 +336,30 @@ class Player:
         self._show(feed, index, raw, None, t)
 
     def _show(self, feed, index: int, raw: Any, truth, t: float | None = None) -> None:
-        points = self._prepare(raw)
+        prepared = self._prepare(raw)
+        if not isinstance(prepared, Prepared):
+            prepared = Prepared(prepared, prepared, None)
         if t is None:
             t = float(getattr(raw, "timestamp", index / feed.fps))
+        if truth is None and getattr(raw, "theta", None) is not None:
+            truth = np.asarray(raw.theta, dtype=float)
         with self._cond:
             if self.feed is not feed:
                 return
             self.index = index
         self.frames_shown += 1
-        self._on_frame(ViewFrame(index, t, points, raw, truth))
+        self._on_frame(
+            ViewFrame(
+                index,
+                t,
+                prepared.points,
+                raw,
+                truth,
+                prepared.fit_points,
+                prepared.fit_depth,
+                prepared.note,
+            )
+        )
 
 
 def _close_quietly(feed) -> None:
@@ -379,7 +443,8 @@ class PlaybackPanel:
             self.frame.value = frame.index
         total = "" if feed.live else f" / {feed.n_frames - 1}"
         state = "playing" if playing else "paused"
+        note = f" · _{frame.note}_" if frame.note else ""
         self.status.content = (
             f"**{feed.name}**: frame {frame.index}{total} · {frame.time_s:.3f} s · "
-            f"{len(frame.points):,} points · {state}"
+            f"{len(frame.points):,} points shown · {state}{note}"
         )

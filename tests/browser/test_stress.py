@@ -33,8 +33,8 @@ def rec(model):
 
 
 @pytest.fixture(scope="module")
-def fitter(model):
-    return FakeFitter(model)
+def fitter(model, rec):
+    return FakeFitter(model, rec)
 
 
 @pytest.fixture(scope="module")

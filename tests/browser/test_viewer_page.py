@@ -49,8 +49,8 @@ def rec(model):
 
 
 @pytest.fixture(scope="module")
-def fitter(model):
-    return FakeFitter(model, delay=0.2)
+def fitter(model, rec):
+    return FakeFitter(model, rec, delay=0.2)
 
 
 @pytest.fixture(scope="module")

@@ -72,6 +72,13 @@ class FakeRecording:
         self.reads.append(i)
         return self._frames[i]
 
+    def frame_with(self, points: np.ndarray) -> FakeFrame:
+        """The frame these points came from."""
+        for f in self._frames:
+            if len(f.cloud) == len(points) and np.array_equal(f.cloud[:5], points[:5]):
+                return f
+        raise KeyError("points of no frame of this recording")
+
 
 class FakeSourceError(RuntimeError):
     pass
@@ -111,13 +118,15 @@ class FakeFitResult:
 
 
 class FakeFitter:
-    """Answers with the frame's ground truth after ``delay`` seconds; counts its calls.
+    """Answers with the ground truth of the frame whose points it gets, after ``delay`` s.
 
-    ``gate`` (an Event) holds every fit until it is set, to test what happens meanwhile.
+    It counts its calls (frame indices); ``gate`` (an Event) holds every fit until it is set,
+    to test what happens meanwhile.
     """
 
-    def __init__(self, model: HandModel, delay: float = 0.0):
+    def __init__(self, model: HandModel, recording: FakeRecording, delay: float = 0.0):
         self.model = model
+        self.recording = recording
         self.delay = delay
         self.calls: list[int] = []
         self.concurrent = 0
@@ -131,10 +140,11 @@ class FakeFitter:
             self.concurrent += 1
             self.max_concurrent = max(self.max_concurrent, self.concurrent)
         try:
-            self.calls.append(depth.index)
+            frame = self.recording.frame_with(points)
+            self.calls.append(frame.index)
             self.gate.wait(30)
             time.sleep(self.delay)
-            theta = np.asarray(depth.theta, dtype=float)
+            theta = np.asarray(frame.theta, dtype=float)
             return FakeFitResult(theta, model.forward(theta).joint_array, 1.5, 1.2, 5.0, True)
         finally:
             with self._lock:

@@ -84,7 +84,7 @@ def test_recording_that_will_not_load_leaves_a_clear_notice(make_app, model):
 
 def test_fit_runs_in_the_worker_one_at_a_time_and_moves_the_sliders(make_app, model):
     rec = FakeRecording(model, n_frames=4, n_points=200)
-    fitter = FakeFitter(model)
+    fitter = FakeFitter(model, rec)
     app = make_app(fake_backends(model, recording=rec, fitter=fitter))
     app.open_recording("demo.npz")
     app.player.pause()
@@ -107,7 +107,7 @@ def test_fit_runs_in_the_worker_one_at_a_time_and_moves_the_sliders(make_app, mo
 
 def test_tracking_fits_new_frames_without_piling_up(make_app, model):
     rec = FakeRecording(model, n_frames=30, n_points=100, fps=60.0)
-    fitter = FakeFitter(model, delay=0.05)  # slower than the frames come
+    fitter = FakeFitter(model, rec, delay=0.05)  # slower than the frames come
     app = make_app(fake_backends(model, recording=rec, fitter=fitter))
     app.fitting.track.value = True
     app.player.loop = False
