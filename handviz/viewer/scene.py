@@ -170,7 +170,7 @@ class SceneDrawing:
         self.lock = threading.RLock()
         scene = server.scene
         scene.set_up_direction("+y")
-        scene.add_grid(
+        self.grid = scene.add_grid(
             "/grid",
             width=1000.0,
             height=1000.0,
@@ -215,14 +215,17 @@ class SceneDrawing:
         self.set_camera_home(np.zeros(3))
 
     # -- camera and sensor ----------------------------------------------------------------
-    def set_camera_home(self, target: np.ndarray) -> None:
-        """Initial camera for new tabs: in front of and above ``target``, looking at it."""
-        target = np.asarray(target, dtype=float) + np.array([0.0, 90.0, 0.0])
+    def set_camera_home(self, wrist: np.ndarray) -> None:
+        """Initial camera for new tabs: in front of, right of and above the hand at ``wrist``;
+        the grid a little below it."""
+        wrist = np.asarray(wrist, dtype=float)
+        target = wrist + np.array([0.0, 90.0, 0.0])
         cam = self.server.initial_camera
         cam.near = 5.0
         cam.far = 20000.0
-        cam.position = tuple(target + np.array([190.0, 110.0, 330.0]))
+        cam.position = tuple(target + np.array([160.0, 90.0, 280.0]))
         cam.look_at = tuple(target)
+        self.grid.position = tuple(wrist + np.array([0.0, -150.0, 0.0]))
 
     def show_sensor(self, width: int, height: int, fy: float) -> None:
         """The sensor's frustum at the world origin (the camera centre), looking along -z."""
