@@ -23,23 +23,31 @@ def primitive_transforms(primitives: list[Primitive], frames: np.ndarray) -> np.
 def signed_distances(
     points: np.ndarray, primitives: list[Primitive], frames: np.ndarray
 ) -> np.ndarray:
-    """Signed distance (P, N) of N world points (mm) to each of P posed primitives."""
-    pts = np.asarray(points, dtype=float).reshape(-1, 3)
-    tf = primitive_transforms(primitives, frames)
+    """Signed distance (P, N) of N world points (mm) to each of P posed primitives.
+
+    Computed in float32 for float32 points (twice as fast; plenty for colouring), else float64.
+    """
+    pts = np.asarray(points).reshape(-1, 3)
+    dtype = np.float32 if pts.dtype == np.float32 else np.float64
+    pts = pts.astype(dtype, copy=False)
+    tf = primitive_transforms(primitives, frames).astype(dtype)
     rot, trans = tf[:, :3, :3], tf[:, :3, 3]
-    # points in each primitive's frame: R^T (p - t)
-    local = np.einsum("pji,pnj->pni", rot, pts[None] - trans[:, None])
-    out = np.empty((len(primitives), len(pts)))
-    for k, prim in enumerate(primitives):
-        q = local[k]
-        if prim.kind == "cylinder":
-            radius, height = prim.dimensions
-            d = np.stack([np.hypot(q[:, 0], q[:, 1]) - radius, np.abs(q[:, 2]) - height / 2], 1)
-        else:
-            d = np.abs(q) - np.asarray(prim.dimensions) / 2
-        outside = np.linalg.norm(np.maximum(d, 0.0), axis=1)
-        inside = np.minimum(d.max(axis=1), 0.0)
-        out[k] = outside + inside
+    # points in each primitive's frame: R^T (p - t), as rows (p - t) @ R (batched BLAS)
+    local = (pts[None] - trans[:, None]) @ rot
+    out = np.empty((len(primitives), len(pts)), dtype)
+    cyl = np.array([p.kind == "cylinder" for p in primitives])
+    if cyl.any():
+        q = local[cyl]
+        dims = np.array([p.dimensions for p in primitives if p.kind == "cylinder"], dtype)
+        radial = np.hypot(q[..., 0], q[..., 1]) - dims[:, 0, None]
+        axial = np.abs(q[..., 2]) - dims[:, 1, None] / 2
+        outside = np.hypot(np.maximum(radial, 0.0), np.maximum(axial, 0.0))
+        out[cyl] = outside + np.minimum(np.maximum(radial, axial), 0.0)
+    if (~cyl).any():
+        half = np.array([p.dimensions for p in primitives if p.kind != "cylinder"], dtype) / 2
+        d = np.abs(local[~cyl]) - half[:, None, :]
+        outside = np.sqrt((np.maximum(d, 0.0) ** 2).sum(axis=2))
+        out[~cyl] = outside + np.minimum(d.max(axis=2), 0.0)
     return out
 
 
@@ -47,7 +55,7 @@ def surface_distance(
     points: np.ndarray, primitives: list[Primitive], frames: np.ndarray
 ) -> np.ndarray:
     """Signed distance (N,) of world points to the posed model: the minimum over primitives."""
-    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    pts = np.asarray(points).reshape(-1, 3)
     if len(pts) == 0:
         return np.zeros(0)
     return signed_distances(pts, primitives, frames).min(axis=0)

@@ -46,3 +46,14 @@ def test_union_distance_is_zero_on_the_surface_and_positive_outside(model):
 def test_empty_points(model):
     frames = model.forward({}).frame_array
     assert surface_distance(np.zeros((0, 3)), model.primitives(), frames).shape == (0,)
+
+
+def test_float32_points_give_the_same_distances(model):
+    theta = {"pip_I": 30, "z": -700}
+    frames = model.forward(theta).frame_array
+    rng = np.random.default_rng(4)
+    points = rng.uniform([-60, 0, -740], [80, 200, -660], (500, 3))
+    d64 = surface_distance(points, model.primitives(), frames)
+    d32 = surface_distance(points.astype(np.float32), model.primitives(), frames)
+    assert d32.dtype == np.float32
+    np.testing.assert_allclose(d32, d64, atol=1e-3)
