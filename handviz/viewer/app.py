@@ -21,7 +21,15 @@ from handviz.model.distance import surface_distance
 from handviz.model.geometry import JOINT_NAMES
 from handviz.viewer.backends import Backends, discover
 from handviz.viewer.export import ExportPanel
-from handviz.viewer.fitting import FitJob, FittingPanel, FitWorker, result_theta, status_text
+from handviz.viewer.fitting import (
+    FitJob,
+    FittingPanel,
+    FitWorker,
+    ProcessFitRunner,
+    ThreadFitRunner,
+    result_theta,
+    status_text,
+)
 from handviz.viewer.playback import (
     DEFAULT_MAX_POINTS,
     LIVE_SOURCES,
@@ -91,8 +99,7 @@ class ViewerApp:
         self._frame_lock = threading.Lock()
         self.current: ViewFrame | None = None
         self.feed: RecordingFeed | LiveFeed | None = None
-        self._tracker = None
-        self._last_tracked = -2
+        self._track_id = 0  # a new track starts with tracking switched on or a new source
         self.home = np.zeros(21)
 
         self.store = PoseStore()
@@ -161,7 +168,15 @@ class ViewerApp:
             on_state=self._player_state,
         )
         self.playback.attach(self.player)
-        self.fit_worker = FitWorker(self._run_fit, self._fit_done, self._fit_failed)
+        if self.backends.fit_in_process:
+            self.fit_runner = ProcessFitRunner(self.model)
+            if self.backends.has_fitting:
+                threading.Thread(target=self.fit_runner.start, daemon=True).start()
+        else:
+            self.fit_runner = ThreadFitRunner(
+                self.backends.fit_frame, self.backends.tracker_factory, self.model
+            )
+        self.fit_worker = FitWorker(self.fit_runner, self._fit_done, self._fit_failed)
         self.server.on_client_connect(self._on_connect)
 
     # -- addresses and lifetime -----------------------------------------------------------
@@ -176,6 +191,7 @@ class ViewerApp:
     def stop(self) -> None:
         self.player.stop()
         self.fit_worker.stop()
+        self.fit_runner.close()
         self._colour_runner.stop()
         self._teach_runner.stop()
         self.server.stop()
@@ -240,8 +256,7 @@ class ViewerApp:
     def load_feed(self, feed: RecordingFeed | LiveFeed, play: bool = True) -> None:
         """Show a feed (recording or live); recordings start at frame 0."""
         self.feed = feed
-        self._tracker = None
-        self._last_tracked = -2
+        self._track_id += 1
         size = intrinsics_size(feed.intrinsics)
         if size is not None:
             self.scene.show_sensor(*size)
@@ -315,7 +330,7 @@ class ViewerApp:
         if not self.fitting.colour.value or len(points) == 0:
             return None
         frames = self.model.forward(theta, clamp=True).frame_array
-        d = surface_distance(points, self.model.primitives(), frames)
+        d = surface_distance(points.astype(np.float32), self.model.primitives(), frames)
         self.fitting.distance_text.content = (
             f"median |distance| **{np.median(np.abs(d)):.1f} mm** over {len(d):,} points"
         )
@@ -373,25 +388,14 @@ class ViewerApp:
             self.fitting.status.content = f"Fitting frame {frame.index} ({n:,} points)…"
         return outcome
 
-    @staticmethod
-    def _job(kind: str, frame: ViewFrame, init: np.ndarray | None) -> FitJob:
+    def _job(self, kind: str, frame: ViewFrame, init: np.ndarray | None) -> FitJob:
         points = frame.points if frame.fit_points is None else frame.fit_points
-        return FitJob(kind, frame.index, points, frame.fit_depth, init)
+        return FitJob(kind, frame.index, points, frame.fit_depth, init, self._track_id)
 
     def _on_track_toggle(self, event: viser.GuiEvent) -> None:
-        self._tracker = None
-        self._last_tracked = -2
+        self._track_id += 1
         if event.target.value and self.current is not None and not self.player.playing:
             self.fit_worker.submit(self._job("track", self.current, None))
-
-    def _run_fit(self, job: FitJob) -> Any:
-        if job.kind == "track" and self.backends.tracker_factory is not None:
-            if self._tracker is None or job.frame_index != self._last_tracked + 1:
-                # a jump (seek, loop, new source): the previous pose says nothing about this one
-                self._tracker = self.backends.tracker_factory(self.model)
-            self._last_tracked = job.frame_index
-            return self._tracker.update(job.points, job.depth)
-        return self.backends.fit_frame(job.points, self.model, depth=job.depth, init=job.init)
 
     def _fit_done(self, job: FitJob, result: Any, wall_ms: float) -> None:
         self.store.set(result_theta(result), "fit")

@@ -26,6 +26,9 @@ class Backends:
     # fitting: fit_frame(points, model, depth=None, init=None) -> FitResult; Tracker(model)
     fit_frame: Callable[..., Any] | None = None
     tracker_factory: Callable[[Any], Any] | None = None
+    #: run fits in a process of their own with handviz.fitting (True for the real backend;
+    #: injected stand-ins run in the worker thread)
+    fit_in_process: bool = False
     # REST: create_app(model=None, cors_origins=()) -> FastAPI; start_in_thread(app, host, port)
     create_api_app: Callable[..., Any] | None = None
     start_api: Callable[..., Any] | None = None
@@ -77,6 +80,7 @@ def discover() -> Backends:
     if fitting is not None:
         b.fit_frame = fitting.fit_frame
         b.tracker_factory = getattr(fitting, "Tracker", None)
+        b.fit_in_process = True
     else:
         b.missing["fitting"] = f"fitting: {why}"
     api, why = _import("handviz.api")

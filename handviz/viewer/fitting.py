@@ -25,13 +25,156 @@ SCALE_GRADIENT = "linear-gradient(90deg, rgb(40,170,80), rgb(240,200,40), rgb(22
 
 @dataclass(frozen=True)
 class FitJob:
-    """One fit to run: a frame's points (and its frame object) with an optional start."""
+    """One fit to run: a frame's points (and segmented depth image) with an optional start."""
 
     kind: str  # "fit" (one frame, on request) or "track" (every new frame while playing)
     frame_index: int
     points: np.ndarray
     depth: Any
     init: np.ndarray | None
+    #: track only: the viewer counts new tracks (tracking switched on, a new source)
+    track_id: int = 0
+
+
+#: a tracked frame this far after the previous one still continues the track
+TRACK_GAP = 15
+
+
+class _TrackContinuity:
+    """Whether a track job continues the tracker's last frame or must start afresh.
+
+    Afresh on a new track, a jump back (a seek, a loop) or far ahead; frames skipped while a
+    slow fit ran are fine.
+    """
+
+    def __init__(self):
+        self._last: tuple[int, int] | None = None  # (track_id, frame index) tracked last
+
+    def reset_for(self, job: FitJob) -> bool:
+        last, self._last = self._last, (job.track_id, job.frame_index)
+        return (
+            last is None
+            or last[0] != job.track_id
+            or not 0 < job.frame_index - last[1] <= TRACK_GAP
+        )
+
+    def forget(self) -> None:
+        self._last = None
+
+
+class ThreadFitRunner:
+    """Runs fits with the injected backend in the calling (worker) thread."""
+
+    def __init__(self, fit_frame: Callable[..., Any], tracker_factory, model):
+        self._fit_frame = fit_frame
+        self._tracker_factory = tracker_factory
+        self._model = model
+        self._tracker = None
+        self._continuity = _TrackContinuity()
+
+    def __call__(self, job: FitJob) -> Any:
+        if job.kind == "track" and self._tracker_factory is not None:
+            if self._continuity.reset_for(job) or self._tracker is None:
+                self._tracker = self._tracker_factory(self._model)
+            return self._tracker.update(job.points, job.depth)
+        return self._fit_frame(job.points, self._model, depth=job.depth, init=job.init)
+
+    def close(self) -> None:
+        pass
+
+
+def _serve_fits(conn, geometry_json: str) -> None:
+    """The fitting process: fits jobs from ``conn`` with handviz.fitting until told to stop."""
+    from types import SimpleNamespace
+
+    from handviz.fitting import Tracker, fit_frame
+    from handviz.model import HandGeometry, HandModel
+
+    model = HandModel(HandGeometry.model_validate_json(geometry_json))
+    tracker = None
+    while True:
+        try:
+            message = conn.recv()
+        except EOFError:
+            return
+        if message is None:
+            return
+        kind, points, depth, init, reset = message
+        if depth is not None:
+            depth = SimpleNamespace(depth=depth[0], mask=depth[1], intrinsics=depth[2])
+        try:
+            if kind == "track":
+                if tracker is None or reset:
+                    tracker = Tracker(model)
+                result = tracker.update(points, depth)
+            else:
+                result = fit_frame(points, model, depth=depth, init=init)
+            conn.send((True, result))
+        except Exception as exc:
+            conn.send((False, f"{type(exc).__name__}: {exc}" if not str(exc) else str(exc)))
+
+
+class ProcessFitRunner:
+    """Runs fits with handviz.fitting in a process of its own (spawned on first use).
+
+    A fit is seconds of numpy and Python; in a thread it would take the interpreter lock from
+    the viewer's event loop and slow every slider. The process keeps the tracker between frames.
+    """
+
+    def __init__(self, model):
+        self._geometry = model.geometry.model_dump_json()
+        self._lock = threading.Lock()
+        self._conn = None
+        self._proc = None
+        self._continuity = _TrackContinuity()
+
+    def start(self) -> None:
+        """Spawn the process now (its imports take a second or two)."""
+        import multiprocessing as mp
+
+        with self._lock:
+            if self._proc is not None and self._proc.is_alive():
+                return
+            ctx = mp.get_context("spawn")
+            self._conn, child = ctx.Pipe()
+            self._proc = ctx.Process(
+                target=_serve_fits, args=(child, self._geometry), name="handviz-fit", daemon=True
+            )
+            self._proc.start()
+            child.close()
+
+    def __call__(self, job: FitJob) -> Any:
+        self.start()
+        depth = job.depth
+        if depth is not None:
+            depth = (depth.depth, depth.mask, depth.intrinsics)
+        reset = job.kind == "track" and self._continuity.reset_for(job)
+        try:
+            self._conn.send((job.kind, job.points, depth, job.init, reset))
+            ok, payload = self._conn.recv()
+        except (EOFError, OSError, BrokenPipeError) as exc:
+            self.close()  # the next fit starts a new process
+            raise RuntimeError(f"the fitting process stopped ({exc or 'no answer'})") from None
+        if not ok:
+            raise RuntimeError(payload)
+        return payload
+
+    def close(self) -> None:
+        with self._lock:
+            proc, conn = self._proc, self._conn
+            self._proc = self._conn = None
+            self._continuity.forget()
+        if conn is not None:
+            try:
+                conn.send(None)
+            except (OSError, BrokenPipeError):
+                pass
+            conn.close()
+        if proc is not None:
+            proc.join(timeout=2.0)
+            if proc.is_alive():
+                proc.terminate()  # a fit still running when the viewer stops
+                proc.join(timeout=2.0)
 
 
 class FitWorker:

@@ -4,8 +4,10 @@ import threading
 import time
 
 import numpy as np
+import pytest
+import trimesh
 
-from handviz.viewer.fitting import FitJob, FitWorker, result_theta
+from handviz.viewer.fitting import FitJob, FitWorker, ThreadFitRunner, result_theta
 
 
 def _job(kind, i):
@@ -101,3 +103,49 @@ def test_result_theta_clamps_solver_overshoot_and_reads_mappings():
         theta = {"pip_I": 45.0}
 
     assert result_theta(M)[11] == 45.0
+
+
+def test_tracking_continues_over_small_gaps_and_restarts_after_jumps(model):
+    made = []
+
+    class CountingTracker:
+        def __init__(self, m):
+            made.append(self)
+
+        def update(self, points, depth):
+            return len(made)
+
+    runner = ThreadFitRunner(lambda *a, **k: None, CountingTracker, model)
+
+    def track(i, track_id=1):
+        return runner(FitJob("track", i, np.zeros((5, 3)), None, None, track_id))
+
+    assert [track(i) for i in (0, 1, 2, 5, 9)] == [1] * 5  # frames skipped while fitting: fine
+    assert track(3) == 2  # back (a seek or a loop): afresh
+    assert track(40) == 3  # far ahead: afresh
+    assert track(41) == 3
+    assert track(42, track_id=2) == 4  # tracking switched off and on, or a new source
+
+
+def test_the_fitting_process_fits_and_reports_bad_input(model):
+    pytest.importorskip("handviz.fitting")
+    from handviz.viewer.fitting import ProcessFitRunner
+
+    runner = ProcessFitRunner(model)
+    try:
+        theta = np.zeros(21)
+        theta[:3] = (0.0, -50.0, -450.0)
+        theta[11] = 30.0
+        # points on the posed model's surface, fitted from a nearby start
+        pts, _ = trimesh.sample.sample_surface(model.mesh(theta), 1500, seed=3)
+        init = theta.copy()
+        init[11] = 20.0
+        result = runner(FitJob("fit", 0, np.asarray(pts), None, init))
+        assert result.residual_median_mm < 2.0
+        assert abs(result.theta[11] - 30.0) < 5.0
+        with pytest.raises(RuntimeError, match="point"):
+            runner(FitJob("fit", 1, np.zeros((3, 3)), None, None))  # too few points: said why
+        # and the process still answers
+        assert runner(FitJob("fit", 2, np.asarray(pts), None, init)).residual_median_mm < 2.0
+    finally:
+        runner.close()
