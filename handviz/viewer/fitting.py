@@ -8,6 +8,8 @@ person can inspect and correct it.
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import threading
 import time
 import traceback
@@ -19,6 +21,7 @@ import numpy as np
 import viser
 
 from handviz.model.parameters import clamp_theta
+from handviz.viewer.fitproc import read_message, write_message
 
 SCALE_GRADIENT = "linear-gradient(90deg, rgb(40,170,80), rgb(240,200,40), rgb(220,40,40))"
 
@@ -83,65 +86,32 @@ class ThreadFitRunner:
         pass
 
 
-def _serve_fits(conn, geometry_json: str) -> None:
-    """The fitting process: fits jobs from ``conn`` with handviz.fitting until told to stop."""
-    from types import SimpleNamespace
-
-    from handviz.fitting import Tracker, fit_frame
-    from handviz.model import HandGeometry, HandModel
-
-    model = HandModel(HandGeometry.model_validate_json(geometry_json))
-    tracker = None
-    while True:
-        try:
-            message = conn.recv()
-        except EOFError:
-            return
-        if message is None:
-            return
-        kind, points, depth, init, reset = message
-        if depth is not None:
-            depth = SimpleNamespace(depth=depth[0], mask=depth[1], intrinsics=depth[2])
-        try:
-            if kind == "track":
-                if tracker is None or reset:
-                    tracker = Tracker(model)
-                result = tracker.update(points, depth)
-            else:
-                result = fit_frame(points, model, depth=depth, init=init)
-            conn.send((True, result))
-        except Exception as exc:
-            conn.send((False, f"{type(exc).__name__}: {exc}" if not str(exc) else str(exc)))
-
-
 class ProcessFitRunner:
-    """Runs fits with handviz.fitting in a process of its own (spawned on first use).
+    """Runs fits with handviz.fitting in a process of its own (``handviz.viewer.fitproc``).
 
     A fit is seconds of numpy and Python; in a thread it would take the interpreter lock from
-    the viewer's event loop and slow every slider. The process keeps the tracker between frames.
+    the viewer's event loop and slow every slider. The process keeps the tracker between frames
+    and is started again if it dies.
     """
 
     def __init__(self, model):
         self._geometry = model.geometry.model_dump_json()
         self._lock = threading.Lock()
-        self._conn = None
-        self._proc = None
+        self._proc: subprocess.Popen | None = None
         self._continuity = _TrackContinuity()
 
     def start(self) -> None:
-        """Spawn the process now (its imports take a second or two)."""
-        import multiprocessing as mp
-
+        """Start the process now (its imports take a second or two)."""
         with self._lock:
-            if self._proc is not None and self._proc.is_alive():
+            if self._proc is not None and self._proc.poll() is None:
                 return
-            ctx = mp.get_context("spawn")
-            self._conn, child = ctx.Pipe()
-            self._proc = ctx.Process(
-                target=_serve_fits, args=(child, self._geometry), name="handviz-fit", daemon=True
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "handviz.viewer.fitproc"],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
             )
-            self._proc.start()
-            child.close()
+            self._continuity.forget()
+            write_message(self._proc.stdin, self._geometry)
 
     def __call__(self, job: FitJob) -> Any:
         self.start()
@@ -149,32 +119,33 @@ class ProcessFitRunner:
         if depth is not None:
             depth = (depth.depth, depth.mask, depth.intrinsics)
         reset = job.kind == "track" and self._continuity.reset_for(job)
+        proc = self._proc
         try:
-            self._conn.send((job.kind, job.points, depth, job.init, reset))
-            ok, payload = self._conn.recv()
-        except (EOFError, OSError, BrokenPipeError) as exc:
+            write_message(proc.stdin, (job.kind, job.points, depth, job.init, reset))
+            ok, payload = read_message(proc.stdout)
+        except (EOFError, OSError) as exc:
             self.close()  # the next fit starts a new process
-            raise RuntimeError(f"the fitting process stopped ({exc or 'no answer'})") from None
+            raise RuntimeError(f"the fitting process stopped ({exc})") from None
         if not ok:
             raise RuntimeError(payload)
         return payload
 
     def close(self) -> None:
         with self._lock:
-            proc, conn = self._proc, self._conn
-            self._proc = self._conn = None
-            self._continuity.forget()
-        if conn is not None:
-            try:
-                conn.send(None)
-            except (OSError, BrokenPipeError):
-                pass
-            conn.close()
-        if proc is not None:
-            proc.join(timeout=2.0)
-            if proc.is_alive():
-                proc.terminate()  # a fit still running when the viewer stops
-                proc.join(timeout=2.0)
+            proc, self._proc = self._proc, None
+        if proc is None:
+            return
+        try:
+            write_message(proc.stdin, None)
+            proc.stdin.close()
+        except OSError:
+            pass
+        try:
+            proc.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            proc.terminate()  # a fit still running when the viewer stops
+            proc.wait(timeout=2.0)
+        proc.stdout.close()
 
 
 class FitWorker:
