@@ -1,4 +1,4 @@
-"""The fitting process of the viewer: ``python -m handviz.viewer.fitproc``.
+"""The fitting process of the viewer (its ``main()``, started by ProcessFitRunner).
 
 It reads jobs from stdin and writes results to stdout, each a pickle behind its 8-byte length:
 first the model's geometry (JSON text), then ``(kind, points, depth, init, reset)`` per fit,
@@ -62,7 +62,7 @@ def serve(stdin: BinaryIO, stdout: BinaryIO) -> None:
         write_message(stdout, answer)
 
 
-if __name__ == "__main__":
+def main() -> None:
     # results go to the real stdout; anything the fitting code prints goes to stderr
     out = sys.stdout.buffer
     sys.stdout = sys.stderr

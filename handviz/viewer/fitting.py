@@ -39,15 +39,11 @@ class FitJob:
     track_id: int = 0
 
 
-#: a tracked frame this far after the previous one still continues the track
-TRACK_GAP = 15
-
-
 class _TrackContinuity:
     """Whether a track job continues the tracker's last frame or must start afresh.
 
-    Afresh on a new track, a jump back (a seek, a loop) or far ahead; frames skipped while a
-    slow fit ran are fine.
+    Afresh on a new track or a jump back (a seek, a loop). Forward, frames skipped while a fit
+    ran are fine: the tracker starts from its last pose and recovers by itself if that fails.
     """
 
     def __init__(self):
@@ -55,11 +51,7 @@ class _TrackContinuity:
 
     def reset_for(self, job: FitJob) -> bool:
         last, self._last = self._last, (job.track_id, job.frame_index)
-        return (
-            last is None
-            or last[0] != job.track_id
-            or not 0 < job.frame_index - last[1] <= TRACK_GAP
-        )
+        return last is None or last[0] != job.track_id or job.frame_index <= last[1]
 
     def forget(self) -> None:
         self._last = None
@@ -106,7 +98,7 @@ class ProcessFitRunner:
             if self._proc is not None and self._proc.poll() is None:
                 return
             self._proc = subprocess.Popen(
-                [sys.executable, "-m", "handviz.viewer.fitproc"],
+                [sys.executable, "-c", "from handviz.viewer.fitproc import main; main()"],
                 stdin=subprocess.PIPE,
                 stdout=subprocess.PIPE,
             )

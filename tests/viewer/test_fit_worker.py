@@ -105,7 +105,7 @@ def test_result_theta_clamps_solver_overshoot_and_reads_mappings():
     assert result_theta(M)[11] == 45.0
 
 
-def test_tracking_continues_over_small_gaps_and_restarts_after_jumps(model):
+def test_tracking_continues_forward_and_restarts_after_jumps_back(model):
     made = []
 
     class CountingTracker:
@@ -120,10 +120,11 @@ def test_tracking_continues_over_small_gaps_and_restarts_after_jumps(model):
     def track(i, track_id=1):
         return runner(FitJob("track", i, np.zeros((5, 3)), None, None, track_id))
 
-    assert [track(i) for i in (0, 1, 2, 5, 9)] == [1] * 5  # frames skipped while fitting: fine
+    # frames skipped while a fit ran (even many, after a slow first fit): the track goes on
+    assert [track(i) for i in (0, 1, 2, 5, 90)] == [1] * 5
     assert track(3) == 2  # back (a seek or a loop): afresh
-    assert track(40) == 3  # far ahead: afresh
-    assert track(41) == 3
+    assert track(4) == 2
+    assert track(4) == 3  # the same frame again (a seek to it): afresh
     assert track(42, track_id=2) == 4  # tracking switched off and on, or a new source
 
 
