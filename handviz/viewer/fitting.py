@@ -40,10 +40,11 @@ class FitJob:
 
 
 class _TrackContinuity:
-    """Whether a track job continues the tracker's last frame or must start afresh.
+    """Whether a track job continues the tracker or starts a new one.
 
-    Afresh on a new track or a jump back (a seek, a loop). Forward, frames skipped while a fit
-    ran are fine: the tracker starts from its last pose and recovers by itself if that fails.
+    A new one when tracking is switched on or a new source opens. Frames skipped while a fit
+    ran, a seek or a loop go on from the tracker's last pose: the tracker detects a lost hand
+    and recovers by global search by itself (a fresh tracker would always search globally).
     """
 
     def __init__(self):
@@ -51,7 +52,7 @@ class _TrackContinuity:
 
     def reset_for(self, job: FitJob) -> bool:
         last, self._last = self._last, (job.track_id, job.frame_index)
-        return last is None or last[0] != job.track_id or job.frame_index <= last[1]
+        return last is None or last[0] != job.track_id
 
     def forget(self) -> None:
         self._last = None

@@ -105,7 +105,7 @@ def test_result_theta_clamps_solver_overshoot_and_reads_mappings():
     assert result_theta(M)[11] == 45.0
 
 
-def test_tracking_continues_forward_and_restarts_after_jumps_back(model):
+def test_a_track_goes_on_until_tracking_restarts(model):
     made = []
 
     class CountingTracker:
@@ -120,12 +120,11 @@ def test_tracking_continues_forward_and_restarts_after_jumps_back(model):
     def track(i, track_id=1):
         return runner(FitJob("track", i, np.zeros((5, 3)), None, None, track_id))
 
-    # frames skipped while a fit ran (even many, after a slow first fit): the track goes on
-    assert [track(i) for i in (0, 1, 2, 5, 90)] == [1] * 5
-    assert track(3) == 2  # back (a seek or a loop): afresh
-    assert track(4) == 2
-    assert track(4) == 3  # the same frame again (a seek to it): afresh
-    assert track(42, track_id=2) == 4  # tracking switched off and on, or a new source
+    # frames skipped while a fit ran, a seek back, a loop: the track goes on (the tracker
+    # itself recovers a lost hand)
+    assert [track(i) for i in (0, 1, 2, 5, 90, 3, 0)] == [1] * 7
+    assert track(42, track_id=2) == 2  # tracking switched off and on, or a new source
+    assert track(43, track_id=2) == 2
 
 
 def test_the_fitting_process_fits_and_reports_bad_input(model):
