@@ -18,6 +18,8 @@ How it measures (no timed assertions; figures beside the goals):
   page renders.
 
 Run: python benchmarks/viewer.py [--seconds 8] [--no-browser]
+The README's pictures: python benchmarks/viewer.py --screenshot web_assets/img/viewer-fitted.png
+(needs the demo recordings) and --teaching-screenshot web_assets/img/viewer-teaching.png
 """
 
 from __future__ import annotations
@@ -224,6 +226,106 @@ def stream(app: ViewerApp, model: HandModel, seconds: float, browser: bool) -> d
     return out
 
 
+def screenshot(path: Path, frame: int) -> None:
+    """The README's picture: the demo recording's frame ``frame`` fitted, in headless Chromium."""
+    from playwright.sync_api import sync_playwright
+
+    from handviz.viewer.app import demo_recordings
+    from handviz.viewer.backends import discover
+    from handviz.viewer.scene import camera_view_of
+
+    backends = discover()
+    demos = demo_recordings()
+    if not (backends.has_fitting and backends.segment_hand and demos):
+        raise SystemExit(f"the screenshot needs depth, fitting and demo_data/: {backends.missing}")
+    app = ViewerApp(backends=backends, port=free_port())
+    try:
+        app.open_recording(demos[0])
+        app.player.pause()
+        app.player.seek(frame)
+        while app.current is None or app.current.index != frame:
+            time.sleep(0.05)
+        app.fit_current()
+        time.sleep(0.5)
+        app.fit_worker.idle(120)
+        print(app.fitting.status.content.replace("**", ""))
+        print(app.fitting.truth_text.content.replace("**", ""))
+        app.cloud_apart.value = True
+        joints = app.model.forward(app.store.theta).joint_array
+        seen = np.concatenate([joints, joints + app.scene.CLOUD_APART_OFFSET])
+        position, look_at = camera_view_of(seen, margin=0.85)
+        # the panel covers the right third: aim a little right of the middle of what is seen
+        app.server.initial_camera.position = position + np.array([110.0, 0.0, 0.0])
+        app.server.initial_camera.look_at = look_at + np.array([110.0, 0.0, 0.0])
+        with sync_playwright() as pw:
+            ctx = pw.chromium.launch_persistent_context(
+                tempfile.mkdtemp(prefix="handviz-shot-"),
+                executable_path=CHROMIUM,
+                headless=True,
+                args=ARGS,
+                viewport={"width": 1280, "height": 760},
+            )
+            page = ctx.new_page()
+            page.goto(app.url)
+            page.wait_for_function(
+                "() => window.__viserMutable && window.__viserMutable.nodeRefFromName['/cloud']"
+            )
+            page.wait_for_timeout(1500)
+            page.evaluate(
+                """() => document.querySelectorAll('.mantine-Notification-root button')
+                .forEach(b => b.click())"""
+            )
+            page.get_by_role("tab", name="Fit").click()
+            page.wait_for_timeout(4000)  # software WebGL: let it draw a few frames
+            page.screenshot(path=str(path))
+            ctx.close()
+        print(f"wrote {path}")
+    finally:
+        app.stop()
+
+
+def teaching_screenshot(path: Path) -> None:
+    """The teaching view: the index middle phalanx's chain, two factors applied (P1, P2)."""
+    from playwright.sync_api import sync_playwright
+
+    from handviz.viewer.scene import camera_view_of
+
+    app = ViewerApp(backends=Backends(), port=free_port())
+    try:
+        app.store.set_values({"x": 90.0, "z": -60.0, "pitch": 25.0, "mcp_x_I": 35.0, "pip_I": 70.0})
+        app.teaching.show.value = True
+        app.teaching.step.value = 2
+        position, look_at = camera_view_of(app.teaching.view_points(), margin=0.75)
+        app.server.initial_camera.position = position + np.array([70.0, 0.0, 0.0])
+        app.server.initial_camera.look_at = look_at + np.array([70.0, 0.0, 0.0])
+        with sync_playwright() as pw:
+            ctx = pw.chromium.launch_persistent_context(
+                tempfile.mkdtemp(prefix="handviz-shot-"),
+                executable_path=CHROMIUM,
+                headless=True,
+                args=ARGS,
+                viewport={"width": 1280, "height": 860},
+            )
+            page = ctx.new_page()
+            page.goto(app.url)
+            page.wait_for_function(
+                "() => window.__viserMutable && "
+                "window.__viserMutable.nodeRefFromName['/teaching/segment']"
+            )
+            page.wait_for_timeout(1500)
+            page.evaluate(
+                """() => document.querySelectorAll('.mantine-Notification-root button')
+                .forEach(b => b.click())"""
+            )
+            page.get_by_role("tab", name="Teach").click()
+            page.wait_for_timeout(4000)
+            page.screenshot(path=str(path))
+            ctx.close()
+        print(f"wrote {path}")
+    finally:
+        app.stop()
+
+
 def main() -> None:
     if len(sys.argv) > 2 and sys.argv[1] == "--client":
         kind, url, arg = sys.argv[2:5]
@@ -233,7 +335,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=8.0)
     parser.add_argument("--no-browser", action="store_true", help="skip the Chromium run")
+    parser.add_argument(
+        "--screenshot", type=Path, metavar="PNG", help="only write the README's picture"
+    )
+    parser.add_argument("--frame", type=int, default=20, help="the frame fitted in the picture")
+    parser.add_argument(
+        "--teaching-screenshot", type=Path, metavar="PNG", help="only write the teaching picture"
+    )
     args = parser.parse_args()
+    if args.screenshot:
+        screenshot(args.screenshot, args.frame)
+        return
+    if args.teaching_screenshot:
+        teaching_screenshot(args.teaching_screenshot)
+        return
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     model = HandModel()
     app = ViewerApp(model=model, backends=Backends(), port=free_port())

@@ -231,11 +231,13 @@ class Player:
             self.playing = True
             self._clock = (time.monotonic(), max(self.index, 0))
             self._cond.notify_all()
+        self._on_state()
 
     def pause(self) -> None:
         with self._cond:
             self.playing = False
             self._cond.notify_all()
+        self._on_state()
 
     def seek(self, index: int) -> None:
         with self._cond:

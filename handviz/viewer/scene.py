@@ -22,7 +22,7 @@ from handviz.model.geometry import FINGER_JOINTS, JOINT_NAMES, SEGMENT_NAMES
 from handviz.model.mesh import part_colour
 from handviz.model.parameters import FINGERS
 
-GHOST_COLOUR = (190, 200, 215)
+GHOST_COLOUR = (70, 90, 140)
 #: Rotation from the camera frame (x right, y down, z forward) to the world frame: 180 deg about x.
 CAMERA_TO_WORLD_WXYZ = (0.0, 1.0, 0.0, 0.0)
 
@@ -74,12 +74,15 @@ class HandDrawing:
         colour: tuple[int, int, int] | None = None,
         opacity: float | None = None,
         visible: bool = True,
+        wireframe: bool = False,
     ):
         self.name = name
         prims = model.primitives()
         self._groups = []
         unit = {
-            "cylinder": trimesh.creation.cylinder(radius=1.0, height=1.0, sections=32),
+            "cylinder": trimesh.creation.cylinder(
+                radius=1.0, height=1.0, sections=12 if wireframe else 32
+            ),
             "box": trimesh.creation.box(extents=(1.0, 1.0, 1.0)),
         }
         for kind in ("box", "cylinder"):
@@ -103,10 +106,11 @@ class HandDrawing:
                 batched_scales=scales,
                 batched_colors=colours,
                 opacity=opacity,
+                wireframe=wireframe,
                 lod="off",
                 cast_shadow=False,
                 receive_shadow=False,
-                flat_shading=kind == "box",
+                flat_shading=kind == "box" and not wireframe,
                 visible=visible,
             )
             self._groups.append((handle, segs, rest))
@@ -162,7 +166,8 @@ def depth_colours(points: np.ndarray) -> np.ndarray:
 class SceneDrawing:
     """Everything in the 3D view: the hand, the ghost, the points, the sensor, joint frames."""
 
-    CLOUD_APART_OFFSET = np.array([250.0, 0.0, 0.0])
+    #: where "points beside the model" puts them: to the left, away from the panel
+    CLOUD_APART_OFFSET = np.array([-220.0, 0.0, 0.0])
 
     def __init__(self, server: viser.ViserServer, model: HandModel):
         self.server = server
@@ -182,8 +187,9 @@ class SceneDrawing:
             infinite_grid=False,
         )
         self.hand = HandDrawing(scene, "/hand", model)
+        # the ground truth as a wireframe: visible through and around the fitted hand
         self.ghost = HandDrawing(
-            scene, "/ground_truth", model, colour=GHOST_COLOUR, opacity=0.35, visible=False
+            scene, "/ground_truth", model, colour=GHOST_COLOUR, visible=False, wireframe=True
         )
         self.cloud = scene.add_point_cloud(
             "/cloud",
