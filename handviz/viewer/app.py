@@ -206,6 +206,11 @@ class ViewerApp:
             except Exception:  # the tab may have closed meanwhile
                 pass
 
+    @property
+    def notices(self) -> list[tuple[str, str]]:
+        """(title, body) of the notices every tab gets, oldest first."""
+        return list(self._notices)
+
     def add_notice(self, title: str, body: str) -> None:
         """A notice every tab sees, including tabs opened later (e.g. a recording not loaded)."""
         self._notices.append((title, body))

@@ -27,20 +27,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_serve)
 
 
-def start(args: argparse.Namespace):
-    """Start the viewer and the REST service; returns (app, api handle or None, messages)."""
-    from handviz.viewer.app import ViewerApp, demo_recordings
+def start(args: argparse.Namespace, backends=None, demo_dir: Path | None = None):
+    """Start the viewer and the REST service; returns (app, api handle or None, messages).
 
-    app = ViewerApp(host=args.host, port=args.port)
+    ``backends`` and ``demo_dir`` replace the discovered ones (tests).
+    """
+    from handviz.viewer.app import DEMO_DIR, ViewerApp, demo_recordings
+
+    app = ViewerApp(
+        host=args.host, port=args.port, backends=backends, demo_dir=demo_dir or DEMO_DIR
+    )
     messages = []
     if app.port != args.port:
         messages.append(f"port {args.port} was busy: the viewer took {app.port}")
     if args.recording is not None:
         if not app.open_recording(args.recording):
-            messages.append(f"recording {args.recording} not loaded: {app._notices[-1][1]}")
+            messages.append(f"recording {args.recording} not loaded: {app.notices[-1][1]}")
     elif args.source is not None:
         if not app.open_source(args.source):
-            messages.append(f"source {args.source} not opened: {app._notices[-1][1]}")
+            messages.append(f"source {args.source} not opened: {app.notices[-1][1]}")
     elif not args.no_data:
         demos = demo_recordings(app.demo_dir)
         if not app.backends.has_depth:
@@ -48,7 +53,7 @@ def start(args: argparse.Namespace):
         elif not demos:
             messages.append(f"no demo recording in {app.demo_dir}: showing the model alone")
         elif not app.open_recording(demos[0]):
-            messages.append(f"demo recording not loaded: {app._notices[-1][1]}")
+            messages.append(f"demo recording not loaded: {app.notices[-1][1]}")
     api = None
     if not args.no_api:
         if not app.backends.has_api:
@@ -58,7 +63,7 @@ def start(args: argparse.Namespace):
                 api_app = app.backends.create_api_app(model=app.model)
                 api = app.backends.start_api(api_app, args.host, args.api_port)
             except (OSError, RuntimeError, SystemExit) as exc:
-                messages.append(f"REST service not started on port {args.api_port}: {exc}")
+                messages.append(f"REST service not started (--api-port {args.api_port}): {exc}")
     return app, api, messages
 
 

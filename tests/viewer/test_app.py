@@ -76,7 +76,7 @@ def test_distance_colours_follow_the_pose(make_app, model):
 def test_recording_that_will_not_load_leaves_a_clear_notice(make_app, model):
     app = make_app(fake_backends(model, recording=FakeRecording(model, 2, 50)))
     assert not app.open_recording("missing.npz")
-    title, body = app._notices[-1]
+    title, body = app.notices[-1]
     assert "missing.npz" in title and "no such recording" in body
     assert _http_ok(app)
     assert app.open_recording("demo.npz")  # and it can load another one

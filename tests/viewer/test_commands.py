@@ -1,0 +1,88 @@
+"""`handviz serve` as the command starts it: viewer, REST beside it, clear messages."""
+
+import json
+import urllib.request
+
+import pytest
+
+from handviz.cli import build_parser
+from handviz.viewer.backends import Backends, discover
+from handviz.viewer.commands import start
+from tests.viewer.conftest import free_port
+from tests.viewer.fakes import FakeRecording, fake_backends
+
+
+def _args(*extra):
+    return build_parser().parse_args(["serve", "--port", str(free_port()), *extra])
+
+
+def _get(url):
+    with urllib.request.urlopen(url, timeout=5) as r:
+        return r.status, r.read()
+
+
+def test_a_recording_that_will_not_load_is_one_message_and_the_viewer_runs(model, tmp_path):
+    args = _args("--recording", "missing.npz", "--no-api")
+    app, api, messages = start(args, fake_backends(model, recording=FakeRecording(model, 2, 20)))
+    try:
+        assert api is None
+        assert messages == ["recording missing.npz not loaded: no such recording: missing.npz."]
+        assert _get(app.url + "/")[0] == 200
+        assert app.notices[-1][0] == "Recording not loaded: missing.npz"  # tabs see it too
+    finally:
+        app.stop()
+
+
+def test_no_arguments_plays_the_first_demo_recording(model, tmp_path):
+    (tmp_path / "b.npz").write_bytes(b"")
+    (tmp_path / "a.npz").write_bytes(b"")
+    opened = []
+    backends = fake_backends(model, recording=FakeRecording(model, 2, 20))
+    inner = backends.open_recording
+    backends.open_recording = lambda path: opened.append(path) or inner(path)
+    app, api, messages = start(_args("--no-api"), backends, demo_dir=tmp_path)
+    try:
+        assert opened == [str(tmp_path / "a.npz")] and messages == []
+        assert app.feed is not None and app.feed.name == "a.npz"
+    finally:
+        app.stop()
+
+
+def test_without_depth_input_the_model_alone_with_the_reason(tmp_path):
+    backends = Backends(missing={"depth": "depth input: not in this build", "api": "no REST"})
+    app, api, messages = start(_args(), backends, demo_dir=tmp_path)
+    try:
+        assert messages == [
+            "no demo recording: depth input: not in this build",
+            "REST service not started: no REST",
+        ]
+        assert app.feed is None and _get(app.url + "/")[0] == 200
+    finally:
+        app.stop()
+
+
+def test_the_rest_service_runs_beside_the_viewer(tmp_path):
+    backends = discover()
+    if not backends.has_api:
+        pytest.skip(backends.why_missing("api"))
+    port = free_port()
+    app, api, messages = start(_args("--no-data", "--api-port", str(port)), backends, tmp_path)
+    try:
+        assert api is not None and api.port == port
+        status, body = _get(api.url + "/health")
+        assert status == 200 and json.loads(body)["status"] == "ok"
+        assert _get(app.url + "/")[0] == 200
+    finally:
+        api.stop()
+        app.stop()
+    # a busy REST port: the viewer still starts, the message says which option
+    with __import__("socket").socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        taken = busy.getsockname()[1]
+        app, api, messages = start(_args("--no-data", "--api-port", str(taken)), backends, tmp_path)
+        try:
+            assert api is None
+            assert messages[0].startswith(f"REST service not started (--api-port {taken})")
+        finally:
+            app.stop()
