@@ -1,0 +1,505 @@
+"""Cut the hand out of a full depth frame, and cut it at the wrist.
+
+The hard cases are real: the torso is often as near as the hand or nearer, and the forearm
+usually runs off the image, so neither "the nearest blob" nor "a blob that does not touch the
+border" works alone. What tells a hand apart here is shape, measured in mm:
+
+1. On a coarse grid (every ``coarse_stride``-th pixel), split the valid depth into smooth surfaces
+   (connected components that do not cross a depth jump of more than ``jump_mm``).
+2. Measure each pixel's local half-width (distance to its surface's edge, in mm at its depth).
+   Whatever is thicker than ``body_half_width_mm`` (torso, head, wall) is body, together with
+   what lies within that distance of it in the same surface (a morphological opening). What is
+   left are limbs: arms and hands, which are thinner.
+3. Limbs of hand size are candidates. A limb's anchor is where it leaves the image or joins a
+   body; the point farthest from it starts the search for the tip. The arm's axis is the
+   principal direction of the forearm part (``forearm_window`` hand lengths from there), the tip
+   the most distal point along it. Across the axis, the arm's width profile shows the palm, then
+   the narrower wrist and forearm: coming from the forearm, the cut goes where the width first
+   rises ``wrist_rise`` above the forearm's. Without a narrowing the cut is ``fallback_cut``
+   hand lengths from the tip; without a forearm in view, nothing is cut. The candidate with the
+   best score wins: nearness, a wrist narrowing, and little contact with a body or the image
+   edge (see ``rank_bonus_mm`` and ``contact_penalty``).
+4. Back on the full-resolution image, around the coarse hand: the pixels whose depth agrees
+   with the coarse hand pixels near them, on the hand's side of the wrist plane.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage as ndi
+
+from handviz.depth.camera import Intrinsics, camera_to_world
+from handviz.depth.frames import DepthFrame
+
+_CROSS = ndi.generate_binary_structure(2, 1)
+_SQUARE = ndi.generate_binary_structure(2, 2)
+# (pixel, its neighbour) slice pairs for the 4 direct neighbours
+_DIRECT_NEIGHBOURS = [
+    (
+        (
+            slice(max(-dv, 0), None if dv <= 0 else -dv),
+            slice(max(-du, 0), None if du <= 0 else -du),
+        ),
+        (slice(max(dv, 0), None if dv >= 0 else dv), slice(max(du, 0), None if du >= 0 else du)),
+    )
+    for dv, du in ((-1, 0), (0, -1), (0, 1), (1, 0))
+]
+
+
+class SegmentationError(ValueError):
+    """No hand found in a frame; the message says what was looked for."""
+
+
+@dataclass
+class SegmentationParams:
+    """Every knob of :func:`segment_hand` (lengths in mm, areas in mm^2)."""
+
+    #: depth readings outside this range are ignored
+    min_depth_mm: float = 200.0
+    max_depth_mm: float = 2000.0
+    #: the coarse grid used to find the hand: every n-th pixel in both directions (None: the
+    #: stride that makes the grid about 160 pixels wide, 4 for 640 x 480)
+    coarse_stride: int | None = None
+    #: a larger depth step between neighbouring coarse pixels separates two surfaces
+    jump_mm: float = 30.0
+    #: parts locally thicker than this half-width (torso, head, wall) are body, not hand
+    body_half_width_mm: float = 65.0
+    #: coarse pixels this close to the image edge count as leaving the image
+    border_margin_px: int = 2
+    #: choosing among candidates: score = rank_bonus_mm * rank - hand depth (mm)
+    #: - contact_penalty * contact (mm); rank 2 = wrist narrowing, 1 = fallback cut, 0 = no
+    #: forearm; contact = how long the hand part touches a body or the image edge
+    rank_bonus_mm: float = 150.0
+    contact_penalty: float = 3.0
+    #: the expected hand length, wrist to the tip of the middle finger
+    hand_length_mm: float = 190.0
+    #: limbs smaller than this (seen area) are not tried
+    min_hand_area_mm2: float = 3000.0
+    #: a hand seen larger than this is rejected (the next candidate is tried)
+    max_hand_area_mm2: float = 45000.0
+    #: how many limb candidates to try, nearest first
+    max_candidates: int = 6
+    #: the forearm part (for the arm's axis): this range of distances from the tip, hand lengths
+    forearm_window: tuple[float, float] = (1.0, 1.7)
+    #: forearm parts with fewer coarse points are "no forearm visible"
+    min_forearm_points: int = 8
+    #: where the wrist is searched: this range of distances from the tip along the axis
+    wrist_window: tuple[float, float] = (0.25, 1.3)
+    #: a wrist narrowing counts only below a palm at least this wide
+    min_palm_width_mm: float = 50.0
+    #: the forearm's width is the median over this far fraction of the wrist window
+    forearm_fraction: float = 0.35
+    #: the wrist: coming from the forearm, where the width first rises this much above it
+    wrist_rise: float = 0.2
+    #: the cut when no narrowing is seen, hand lengths from the tip
+    fallback_cut: float = 1.05
+    #: no hand point lies farther than this from the tip, hand lengths
+    max_reach: float = 1.4
+    #: points farther than this from the arm's axis are left out of the width profile
+    max_half_span: float = 0.7
+    #: bin width of the width profile
+    profile_bin_mm: float = 10.0
+    #: a full-resolution pixel belongs to the hand if its depth is within this margin of the
+    #: coarse hand pixels around it
+    depth_margin_mm: float = 30.0
+
+    def __post_init__(self) -> None:
+        if self.coarse_stride is not None and self.coarse_stride < 1:
+            raise ValueError(f"coarse_stride must be >= 1, got {self.coarse_stride}")
+        if not 0 < self.min_depth_mm < self.max_depth_mm:
+            raise ValueError(
+                f"need 0 < min_depth_mm < max_depth_mm, got {self.min_depth_mm}, "
+                f"{self.max_depth_mm}"
+            )
+        for name in ("jump_mm", "body_half_width_mm", "hand_length_mm", "depth_margin_mm"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+
+
+@dataclass
+class HandSegment:
+    """The hand cut out of one frame.
+
+    ``mask`` (H, W) bool, ``points`` (P, 3) world mm of the masked pixels (row-major), ``depth``
+    (H, W) float32 with everything but the hand set to 0, ``bbox`` (u0, v0, u1, v1) pixel box of
+    the mask with exclusive ends (``depth[v0:v1, u0:u1]`` is the crop), ``info`` what was found:
+    ``tip``, ``wrist`` and ``axis`` (world; the axis points from the wrist towards the fingers),
+    ``cut`` (whether a wrist cut was made and how it was found), ``candidates`` tried, and more.
+    """
+
+    mask: np.ndarray
+    points: np.ndarray
+    depth: np.ndarray
+    bbox: tuple[int, int, int, int]
+    info: dict = field(default_factory=dict)
+
+    @property
+    def n_points(self) -> int:
+        return len(self.points)
+
+
+def _jump_split(d: np.ndarray, valid: np.ndarray, jump: float) -> np.ndarray:
+    """``valid`` minus the far side of every depth jump between 4-neighbours."""
+    cut = np.zeros_like(valid)
+    for axis in (0, 1):
+        a = d[:-1] if axis == 0 else d[:, :-1]
+        b = d[1:] if axis == 0 else d[:, 1:]
+        va = valid[:-1] if axis == 0 else valid[:, :-1]
+        vb = valid[1:] if axis == 0 else valid[:, 1:]
+        jump_here = va & vb & (np.abs(a - b) > jump)
+        far_b = jump_here & (b > a)
+        far_a = jump_here & ~far_b
+        if axis == 0:
+            cut[1:] |= far_b
+            cut[:-1] |= far_a
+        else:
+            cut[:, 1:] |= far_b
+            cut[:, :-1] |= far_a
+    return valid & ~cut
+
+
+def _coarse_points(d: np.ndarray, vv: np.ndarray, uu: np.ndarray, intr: Intrinsics, s: int):
+    """Camera-frame points (n, 3) of coarse pixels (vv, uu) of the coarse depth d."""
+    z = d[vv, uu].astype(float)
+    pts = np.empty((len(z), 3))
+    pts[:, 0] = (uu * s - intr.cx) * z / intr.fx
+    pts[:, 1] = (vv * s - intr.cy) * z / intr.fy
+    pts[:, 2] = z
+    return pts
+
+
+class _Coarse:
+    """The coarse analysis of one frame: surfaces, body, limbs."""
+
+    def __init__(self, depth: np.ndarray, intr: Intrinsics, p: SegmentationParams):
+        s = p.coarse_stride or max(1, round(intr.width / 160))
+        self.s = s
+        d = depth[::s, ::s]
+        self.d = d
+        valid = (d > p.min_depth_mm) & (d < p.max_depth_mm)
+        surf = _jump_split(d, valid, p.jump_mm)
+        self.surfaces, self.n_surfaces = ndi.label(surf, structure=_CROSS)
+        lab = self.surfaces
+        # interior: all 4-neighbours in the same surface; its distance transform is the
+        # distance to the surface's edge (the image border does not count as an edge)
+        inner = surf.copy()
+        inner[1:] &= lab[1:] == lab[:-1]
+        inner[:-1] &= lab[:-1] == lab[1:]
+        inner[:, 1:] &= lab[:, 1:] == lab[:, :-1]
+        inner[:, :-1] &= lab[:, :-1] == lab[:, 1:]
+        f = 0.5 * (intr.fx + intr.fy)
+        self.mm_per_px = np.where(surf, d * np.float32(s / f), np.float32(0))  # pixel pitch
+        # chessboard distances: cheap, and within a factor sqrt(2) below Euclidean
+        steps = ndi.distance_transform_cdt(inner, metric="chessboard").astype(np.float32)
+        steps[steps < 0] = np.inf  # no edge anywhere (one surface fills the image)
+        half_width = steps * self.mm_per_px
+        core = half_width > p.body_half_width_mm
+        if core.any():
+            # the opening: grow the core back by the same half-width, within its own surface.
+            # One square window for all (sized at the nearest core depth, so nothing of a
+            # body is left as fringe; farther bodies grow more, but only into themselves).
+            near_z = float(np.percentile(d[core], 5))
+            r = int(np.ceil(p.body_half_width_mm / (near_z * s / f))) + 1
+            core_lab = np.where(core, lab, 0)
+            top = ndi.maximum_filter(core_lab, size=2 * r + 1, mode="constant")
+            core_lab[~core] = np.iinfo(core_lab.dtype).max
+            bottom = ndi.minimum_filter(core_lab, size=2 * r + 1, mode="constant")
+            body = surf & ((top == lab) | (bottom == lab))
+        else:
+            body = np.zeros_like(surf)
+        self.body = body
+        self.limb_mask = surf & ~body
+        self.limbs, self.n_limbs = ndi.label(self.limb_mask, structure=_CROSS)
+        # where a limb joins a body of the same surface, and where it leaves the image
+        same_body = np.zeros_like(surf)
+        for sl_a, sl_b in _DIRECT_NEIGHBOURS:
+            same_body[sl_a] |= body[sl_b] & (lab[sl_b] == lab[sl_a])
+        self.body_contact = self.limb_mask & same_body
+        m = p.border_margin_px
+        edge = np.ones_like(surf)
+        edge[m:-m, m:-m] = False
+        self.border_contact = self.limb_mask & edge
+        # limb sizes (seen area in mm^2) and mean depths
+        flat = self.limbs.ravel()
+        area = self.mm_per_px.ravel() ** 2
+        self.limb_area = np.bincount(flat, weights=area, minlength=self.n_limbs + 1)
+        count = np.bincount(flat, minlength=self.n_limbs + 1)
+        dsum = np.bincount(flat, weights=d.ravel(), minlength=self.n_limbs + 1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            self.limb_depth = dsum / count
+        self.limb_slices = ndi.find_objects(self.limbs)
+
+    def nearest(self, limb: int) -> float:
+        """The nearest depth of a limb."""
+        sv, su = self.limb_slices[limb - 1]
+        return float(self.d[sv, su][self.limbs[sv, su] == limb].min())
+
+    def candidates(self, p: SegmentationParams) -> list[int]:
+        ids = np.flatnonzero(self.limb_area >= p.min_hand_area_mm2)
+        ids = ids[ids > 0]
+        return [int(k) for k in ids[np.argsort(self.limb_depth[ids])]]
+
+
+def _principal_axis(pts: np.ndarray) -> tuple[np.ndarray, float]:
+    """Unit principal direction of points (n, 3) and its elongation (sqrt of eigenvalue ratio)."""
+    c = pts - pts.mean(axis=0)
+    w, v = np.linalg.eigh(c.T @ c)
+    return v[:, 2], float(np.sqrt(w[2] / max(w[1], 1e-9)))
+
+
+_RANK = {"narrowing": 2, "fallback": 1, "none": 0}
+
+
+def _find_hand(coarse: _Coarse, limb: int, intr: Intrinsics, p: SegmentationParams):
+    """The hand part of one limb: its coarse pixels and the cut geometry (or None), and info."""
+    s = coarse.s
+    sv, su = coarse.limb_slices[limb - 1]
+    vv, uu = np.nonzero(coarse.limbs[sv, su] == limb)
+    vv += sv.start
+    uu += su.start
+    pts = _coarse_points(coarse.d, vv, uu, intr, s)
+    pitch = coarse.mm_per_px[vv, uu]
+    area = pitch**2
+    body_contact = coarse.body_contact[vv, uu]
+    border_contact = coarse.border_contact[vv, uu]
+    anchor = body_contact | border_contact
+    hl = p.hand_length_mm
+    if anchor.any():
+        a_ref = pts[anchor].mean(axis=0)
+    else:
+        # a free limb (a forearm ending mid-image, or a lone hand): arms reach towards the
+        # camera, so the far end is the elbow side
+        a_ref = pts[np.argmax(pts[:, 2])]
+    tip_k = int(np.argmax(np.linalg.norm(pts - a_ref, axis=1)))
+    tip = pts[tip_k]
+    # from here on only what is connected to the tip within reach of the forearm window: an
+    # arm bent back on itself (the upper arm beside the forearm) stays out
+    ball = np.linalg.norm(pts - tip, axis=1) <= p.forearm_window[1] * p.hand_length_mm
+    v_lo, u_lo = vv.min(), uu.min()
+    img = np.zeros((vv.max() - v_lo + 1, uu.max() - u_lo + 1), dtype=bool)
+    img[vv[ball] - v_lo, uu[ball] - u_lo] = True
+    pieces, _ = ndi.label(img, structure=_SQUARE)
+    piece = pieces[vv - v_lo, uu - u_lo]
+    same = piece == piece[tip_k]
+    vv, uu, pts, pitch, area = vv[same], uu[same], pts[same], pitch[same], area[same]
+    body_contact, border_contact = body_contact[same], border_contact[same]
+    rel = pts - tip
+    dist_tip = np.linalg.norm(rel, axis=1)
+    near = dist_tip <= p.max_reach * hl
+    forearm = (dist_tip >= p.forearm_window[0] * hl) & (dist_tip <= p.forearm_window[1] * hl)
+    info: dict = {"attached": bool(anchor.any()), "forearm_points": int(forearm.sum())}
+    if forearm.sum() >= p.min_forearm_points:
+        centre = pts[forearm].mean(axis=0)
+        axis, elong = _principal_axis(pts[forearm])
+        if elong < 1.3:  # a blob, not a forearm: use the direction from it to the tip
+            axis = (tip - centre) / np.linalg.norm(tip - centre)
+        if axis @ (tip - centre) < 0:
+            axis = -axis
+        # the tip is now the most distal point along the arm (not, say, a thumb held out)
+        along = rel @ axis
+        tip = pts[np.flatnonzero(near)[np.argmax(along[near])]]
+        rel = pts - tip
+        along = rel @ axis  # <= 0 towards the forearm
+        across = rel - along[:, None] * axis
+        prof = near & (np.linalg.norm(across, axis=1) <= p.max_half_span * hl)
+        # sideways across the arm as the camera sees it: perpendicular to axis and view ray
+        side_dir = np.cross(axis, tip / np.linalg.norm(tip))
+        side_dir /= max(np.linalg.norm(side_dir), 1e-9)
+        cut_at, how, palm_w = _wrist_from_profile(along[prof], across[prof] @ side_dir, p)
+        info.update(axis_elongation=round(elong, 2), palm_width_mm=round(palm_w, 1))
+        if palm_w < p.min_palm_width_mm:
+            how = "none (too narrow for a palm)"
+    else:
+        # no forearm in view: keep the whole limb near the tip, no cut
+        axis = tip - pts[near].mean(axis=0)
+        n = np.linalg.norm(axis)
+        axis = axis / n if n > 1e-6 else np.array([0.0, -1.0, 0.0])
+        along = rel @ axis
+        cut_at, how = -np.inf, "none (no forearm in view)"
+    keep = near & (along >= cut_at)
+    hand_area = float(area[keep].sum())
+    contact = float(pitch[keep & (body_contact | border_contact)].sum())
+    depth = float(pts[keep, 2].mean()) if keep.any() else np.inf
+    info.update(
+        cut=how, hand_area_mm2=round(hand_area), contact_mm=round(contact), hand_depth_mm=depth
+    )
+    if not p.min_hand_area_mm2 <= hand_area <= p.max_hand_area_mm2:
+        return None, {**info, "rejected": "hand area out of range"}
+    rank = _RANK[how.split()[0]]
+    info["score"] = p.rank_bonus_mm * rank - depth - p.contact_penalty * contact
+    return (vv[keep], uu[keep], pts[keep], tip, axis, cut_at), info
+
+
+def _with_small_pieces(coarse: _Coarse, found, intr: Intrinsics, p: SegmentationParams):
+    """The hand plus small surfaces beside it and not behind it: fingertips curled towards the
+    camera are split off the hand by a depth jump, but belong to it."""
+    vv, uu, pts, tip, axis, cut_at = found
+    m = 3
+    v0, u0 = max(int(vv.min()) - m, 0), max(int(uu.min()) - m, 0)
+    v1, u1 = int(vv.max()) + m + 1, int(uu.max()) + m + 1
+    hand = np.zeros(coarse.limbs[v0:v1, u0:u1].shape, dtype=bool)
+    hand[vv - v0, uu - u0] = True
+    around = ndi.binary_dilation(hand, _SQUARE, iterations=2) & ~hand
+    limbs = coarse.limbs[v0:v1, u0:u1]
+    touching = np.unique(limbs[around & (limbs > 0)])
+    small = touching[coarse.limb_area[touching] < p.min_hand_area_mm2]
+    if len(small) == 0:
+        return found
+    ov, ou = np.nonzero(np.isin(coarse.limbs, small))
+    opts = _coarse_points(coarse.d, ov, ou, intr, coarse.s)
+    rel = opts - tip
+    ok = (
+        (opts[:, 2] <= pts[:, 2].max())
+        & (rel @ axis >= cut_at)
+        & (np.linalg.norm(rel, axis=1) <= p.max_reach * p.hand_length_mm)
+    )
+    if not ok.any():
+        return found
+    return (
+        np.concatenate([vv, ov[ok]]),
+        np.concatenate([uu, ou[ok]]),
+        np.concatenate([pts, opts[ok]]),
+        tip,
+        axis,
+        cut_at,
+    )
+
+
+def _wrist_from_profile(along: np.ndarray, side: np.ndarray, p: SegmentationParams):
+    """Where the arm widens from forearm to palm, scanning from the forearm towards the tip.
+
+    ``along`` is each point's position on the axis (0 at the tip, negative towards the
+    forearm), ``side`` its sideways offset. The width of a slice is the sideways extent of its
+    points, which foreshortening (an arm pointing into the scene) does not shrink.
+    """
+    hl, b = p.hand_length_mm, p.profile_bin_mm
+    n_bins = int(np.ceil(p.wrist_window[1] * hl / b)) + 1
+    k = np.minimum((-along / b).astype(int), n_bins - 1)
+    k = np.maximum(k, 0)
+    hi_side = np.full(n_bins, -np.inf)
+    lo_side = np.full(n_bins, np.inf)
+    np.maximum.at(hi_side, k, side)
+    np.minimum.at(lo_side, k, side)
+    width = np.where(np.isfinite(hi_side), hi_side - lo_side, 0.0)
+    width = ndi.median_filter(width, size=3, mode="nearest")
+    centres = -(np.arange(n_bins) + 0.5) * b  # bin i covers along in (-(i+1) b, -i b]
+    lo, hi = -p.wrist_window[1] * hl, -p.wrist_window[0] * hl
+    window = np.flatnonzero((centres >= lo) & (centres <= hi))  # tip side first
+    far = window[centres[window] <= lo + p.forearm_fraction * (hi - lo)]
+    far = far[width[far] > 0]
+    palm_w = float(width[: window[-1] + 1].max())
+    if len(far) < 2:
+        return lo, "none (nothing of the arm beyond the wrist window)", palm_w
+    forearm_w = float(np.median(width[far]))
+    wide = width > (1.0 + p.wrist_rise) * forearm_w
+    # from the forearm end towards the tip: the first two wide slices in a row are the palm
+    for i in window[::-1]:
+        if wide[i] and (i == 0 or wide[i - 1]):
+            return -((i + 1) * b), f"narrowing ({forearm_w:.0f} after {width[i]:.0f} mm)", palm_w
+    return -p.fallback_cut * hl, "fallback (no narrowing seen)", palm_w
+
+
+def segment_hand(frame: DepthFrame, params: SegmentationParams | None = None) -> HandSegment:
+    """Find the hand in a full depth frame and cut it at the wrist.
+
+    Raises :class:`SegmentationError` when no limb of hand size passes the checks.
+    """
+    p = params or SegmentationParams()
+    intr = frame.intrinsics
+    depth = frame.depth
+    coarse = _Coarse(depth, intr, p)
+    candidates = coarse.candidates(p)
+    candidates = candidates[: p.max_candidates]
+    # no candidate can score more than its nearest point with the best rank
+    bounds = [2 * p.rank_bonus_mm - coarse.nearest(k) for k in candidates]
+    tried, best = [], None
+    for limb, bound in zip(candidates, bounds, strict=True):
+        if best is not None and bound <= best[0]:
+            continue
+        found, info = _find_hand(coarse, limb, intr, p)
+        tried.append({"limb_depth_mm": round(float(coarse.limb_depth[limb])), **info})
+        if found is not None and (best is None or info["score"] > best[0]):
+            best = (info["score"], found, info)
+    if best is not None:
+        found = _with_small_pieces(coarse, best[1], intr, p)
+        return _refine(frame, coarse, found, p, {**best[2], "candidates": tried})
+    raise SegmentationError(
+        f"no hand found in frame {frame.index}: {coarse.n_surfaces} surfaces, "
+        f"{len(candidates)} limb(s) of at least {p.min_hand_area_mm2:g} mm^2 thinner than "
+        f"{2 * p.body_half_width_mm:g} mm within {p.min_depth_mm:g}-{p.max_depth_mm:g} mm"
+        + (f"; tried: {tried}" if tried else "")
+    )
+
+
+def _refine(frame: DepthFrame, coarse: _Coarse, found, p: SegmentationParams, info: dict):
+    """The hand's full-resolution pixels from its coarse pixels and cut.
+
+    A full-resolution pixel is kept if its depth lies within ``depth_margin_mm`` of the depths
+    of the coarse hand pixels around it (3 x 3), it is on the hand's side of the wrist plane and
+    within reach of the tip, and its piece holds a pixel the coarse search called hand.
+    """
+    vv, uu, pts, tip, axis, cut_at = found
+    s, half = coarse.s, coarse.s // 2
+    intr = frame.intrinsics
+    h, w = frame.depth.shape
+    # coarse cells around the hand, and the full-resolution pixels nearest to them
+    r0, c0 = int(vv.min()) - 1, int(uu.min()) - 1
+    r1, c1 = int(vv.max()) + 2, int(uu.max()) + 2
+    v0, v1 = max(r0 * s - half, 0), min(r1 * s - half, h)
+    u0, u1 = max(c0 * s - half, 0), min(c1 * s - half, w)
+    z = np.full((r1 - r0, c1 - c0), np.inf, dtype=np.float32)
+    z[vv - r0, uu - c0] = pts[:, 2]
+    lo = ndi.minimum_filter(z, size=3, mode="constant", cval=np.inf)
+    z[np.isinf(z)] = -np.inf
+    hi = ndi.maximum_filter(z, size=3, mode="constant", cval=-np.inf)
+    rows = np.clip((np.arange(v0, v1) + half) // s - r0, 0, r1 - r0 - 1)
+    cols = np.clip((np.arange(u0, u1) + half) // s - c0, 0, c1 - c0 - 1)
+    crop = frame.depth[v0:v1, u0:u1]
+    m = np.float32(p.depth_margin_mm)
+    cand = (crop >= lo[rows][:, cols] - m) & (crop <= hi[rows][:, cols] + m)
+    cv, cu = np.nonzero(cand)
+    zc = crop[cv, cu].astype(float)
+    cam = np.empty((len(zc), 3))
+    cam[:, 0] = (cu + u0 - intr.cx) * zc / intr.fx
+    cam[:, 1] = (cv + v0 - intr.cy) * zc / intr.fy
+    cam[:, 2] = zc
+    rel = cam - tip
+    keep = (rel @ axis >= cut_at) & (
+        np.einsum("ij,ij->i", rel, rel) <= (p.max_reach * p.hand_length_mm) ** 2
+    )
+    cv, cu, cam = cv[keep], cu[keep], cam[keep]
+    sel = np.zeros(cand.shape, dtype=bool)
+    sel[cv, cu] = True
+    # only the pieces that hold a pixel the coarse search called hand
+    labels, _ = ndi.label(sel, structure=_CROSS)
+    seeds = labels[vv * s - v0, uu * s - u0]
+    good = np.zeros(labels.max() + 1, dtype=bool)
+    good[seeds] = True
+    good[0] = False
+    sel = good[labels]
+    if not sel.any():
+        raise SegmentationError(f"frame {frame.index}: the hand found on the coarse grid is empty")
+    mask = np.zeros((h, w), dtype=bool)
+    mask[v0:v1, u0:u1] = sel
+    hand_depth = np.zeros((h, w), dtype=np.float32)
+    hand_depth[v0:v1, u0:u1] = np.where(sel, crop, np.float32(0))
+    rows_any, cols_any = np.flatnonzero(sel.any(axis=1)), np.flatnonzero(sel.any(axis=0))
+    bbox = (
+        int(cols_any[0]) + u0,
+        int(rows_any[0]) + v0,
+        int(cols_any[-1]) + u0 + 1,
+        int(rows_any[-1]) + v0 + 1,
+    )
+    # row-major over the crop is row-major over the image
+    points = camera_to_world(cam[sel[cv, cu]])
+    cut_point = tip + cut_at * axis if np.isfinite(cut_at) else None
+    info.update(
+        tip=camera_to_world(tip),
+        axis=camera_to_world(axis),
+        wrist=None if cut_point is None else camera_to_world(cut_point),
+        stride=s,
+        n_points=int(len(points)),
+    )
+    return HandSegment(mask, points, hand_depth, bbox, info)

@@ -1,0 +1,171 @@
+import numpy as np
+import pytest
+
+from handviz.depth.camera import KINECT_V1, Intrinsics, backproject, pixels_to_world
+from handviz.depth.frames import DepthFrame
+from handviz.depth.recordings import open_recording
+from handviz.depth.segmentation import SegmentationError, SegmentationParams, segment_hand
+from handviz.depth.synthetic import (
+    FOREARM,
+    HAND,
+    TORSO,
+    KinectNoise,
+    SceneRenderer,
+    motion_thetas,
+)
+
+HAND_LENGTH = SegmentationParams().hand_length_mm
+
+# Looked up by eye on the frames with a pixel grid (u, v): a point in the palm, a point on the
+# forearm beyond the wrist (None: no forearm in view), a point on the torso.
+ANNOT = {
+    "20210326-230536/30.png": ((300, 300), (380, 285), (480, 350)),
+    "20210326-230536/50.png": ((300, 270), (400, 270), (480, 300)),
+    "20210326-230536/70.png": ((300, 250), (395, 325), (470, 350)),
+    "20210326-230536/90.png": ((305, 250), None, (470, 350)),
+    "20210326-230536/110.png": ((245, 240), (165, 222), (340, 420)),
+    "20210326-230536/130.png": ((235, 215), (140, 115), (160, 380)),
+    "20210326-230536/150.png": ((280, 210), (240, 100), (100, 300)),
+    "20210326-230536/170.png": ((290, 225), (335, 100), (70, 300)),
+    "20210326-231615/0.png": ((265, 290), (260, 400), (420, 400)),
+    "20210326-231615/20.png": ((320, 280), (310, 400), (470, 380)),
+    "20210326-231615/40.png": ((315, 310), (315, 400), (450, 420)),
+    "20210326-231615/60.png": ((315, 310), (310, 400), (450, 420)),
+    "20210326-231615/80.png": ((310, 310), (325, 410), (460, 420)),
+    "20210326-231615/100.png": ((315, 310), (325, 410), (470, 420)),
+    "20210326-231615/140.png": ((310, 305), (320, 410), (460, 420)),
+    "20210326-231615/160.png": ((310, 300), (315, 410), (470, 420)),
+    "20210326-231615/180.png": ((330, 300), (335, 410), (470, 420)),
+    "20210326-231615/200.png": ((330, 295), (330, 410), (470, 420)),
+    "20210326-231615/220.png": ((335, 300), (320, 410), (450, 420)),
+}
+
+
+def _world(frame, uv):
+    u, v = uv
+    return pixels_to_world(
+        np.array([u]), np.array([v]), frame.depth[v, u : u + 1], frame.intrinsics
+    )[0]
+
+
+def _window(mask, uv, r=3):
+    u, v = uv
+    return mask[v - r : v + r + 1, u - r : u + r + 1]
+
+
+@pytest.mark.parametrize("key", sorted(ANNOT))
+def test_real_sr305_frames(sr305_dir, key):
+    frame = open_recording(sr305_dir / key, sensor="sr305")[0]
+    seg = segment_hand(frame)
+    palm, forearm, torso = ANNOT[key]
+    valid = frame.depth > 0
+    # the hand is picked: the palm is in, the torso and the forearm beyond the wrist are out
+    assert _window(seg.mask, palm).sum() >= 0.9 * _window(valid, palm).sum() > 0
+    assert not _window(seg.mask, torso).any()
+    if forearm is not None:
+        assert not _window(seg.mask, forearm).any()
+    # a hand's worth of points, no more than a hand's reach from the tip
+    assert 3000 <= seg.n_points <= 20000
+    tip, axis = seg.info["tip"], seg.info["axis"]
+    reach = np.linalg.norm(seg.points - tip, axis=1).max()
+    assert 120 <= reach <= 1.4 * HAND_LENGTH
+    u0, v0, u1, v1 = seg.bbox
+    assert u0 <= palm[0] < u1 and v0 <= palm[1] < v1
+    assert (u1 - u0) * (v1 - v0) < 0.15 * valid.size
+    # the wrist cut: a plane across the arm with the palm on one side, the forearm on the other
+    wrist = seg.info["wrist"]
+    if forearm is not None:
+        assert wrist is not None and seg.info["cut"].startswith("narrowing")
+        assert (_world(frame, palm) - wrist) @ axis > 0
+        assert (_world(frame, forearm) - wrist) @ axis < 0
+        assert ((seg.points - wrist) @ axis >= -1e-6).all()
+        assert 0.5 * HAND_LENGTH < (tip - wrist) @ axis < 1.3 * HAND_LENGTH
+    # the outputs agree with each other
+    np.testing.assert_allclose(seg.points, backproject(frame.depth, frame.intrinsics, seg.mask))
+    assert seg.depth.dtype == np.float32
+    np.testing.assert_array_equal(seg.depth > 0, seg.mask)
+    np.testing.assert_array_equal(seg.depth[seg.mask], frame.depth[seg.mask])
+
+
+def test_a_finer_coarse_grid_finds_the_same_hand(sr305_dir):
+    key = "20210326-231615/100.png"
+    frame = open_recording(sr305_dir / key, sensor="sr305")[0]
+    fine = segment_hand(frame, SegmentationParams(coarse_stride=2))
+    coarse = segment_hand(frame)
+    overlap = (fine.mask & coarse.mask).sum() / (fine.mask | coarse.mask).sum()
+    assert overlap > 0.9
+    assert _window(fine.mask, ANNOT[key][0]).all()
+
+
+def _synthetic(model, motion, k, noise=None, seed=1):
+    renderer = SceneRenderer(model, noise=noise)
+    thetas = motion_thetas(motion, 60, seed)
+    depth, labels = renderer.render(
+        thetas[k], renderer.torso_centre(thetas), np.random.default_rng(k), labels=True
+    )
+    return DepthFrame(depth, KINECT_V1, k / 30, k, thetas[k]), labels
+
+
+@pytest.mark.parametrize(
+    "motion", ["open_to_fist", "pointing", "pinch", "wrist_rotation", "random_walk"]
+)
+@pytest.mark.parametrize("k", [0, 25])
+def test_synthetic_frames_with_forearm_to_the_border(model, motion, k):
+    frame, labels = _synthetic(model, motion, k)
+    assert (labels[-1] == FOREARM).any()  # the hard case: the forearm leaves the image
+    seg = segment_hand(frame)
+    hand = (labels == HAND) & (frame.depth > 0)
+    hit = (hand & seg.mask).sum()
+    assert hit / seg.mask.sum() >= 0.85  # precision
+    assert hit / hand.sum() >= 0.9  # recall
+    # the cut is at the wrist: along the hand's own y axis (wrist to fingers), nothing of the
+    # segment lies more than 25 mm below the wrist joint
+    palm = model.forward(frame.theta).frames["palm"]
+    below = (seg.points - palm[:3, 3]) @ palm[:3, 1]
+    assert below.min() > -25.0
+    assert abs((palm[:3, 3] - seg.info["wrist"]) @ seg.info["axis"]) < 30.0
+
+
+@pytest.mark.parametrize("nearer_mm", [0.0, 80.0])
+def test_torso_as_near_as_the_hand_or_nearer(model, nearer_mm):
+    noise = KinectNoise(torso_offset_mm=(250.0, -220.0, nearer_mm))
+    frame, labels = _synthetic(model, "wrist_rotation", 30, noise)
+    hand = (labels == HAND) & (frame.depth > 0)
+    torso_front = np.percentile(frame.depth[(labels == TORSO) & (frame.depth > 0)], 2)
+    assert torso_front < np.median(frame.depth[hand]) + 30 - nearer_mm
+    seg = segment_hand(frame)
+    assert (hand & seg.mask).sum() / seg.mask.sum() >= 0.85
+    assert (hand & seg.mask).sum() / hand.sum() >= 0.9
+
+
+def test_no_hand_is_a_clear_error():
+    empty = DepthFrame(np.zeros(KINECT_V1.shape, np.float32), KINECT_V1, index=5)
+    with pytest.raises(SegmentationError, match="no hand found in frame 5") as info:
+        segment_hand(empty)
+    assert isinstance(info.value, ValueError)
+    wall = DepthFrame(np.full(KINECT_V1.shape, 1200.0, np.float32), KINECT_V1)
+    with pytest.raises(SegmentationError, match="0 limb"):
+        segment_hand(wall)
+
+
+def test_parameters_are_checked():
+    with pytest.raises(ValueError, match="coarse_stride"):
+        SegmentationParams(coarse_stride=0)
+    with pytest.raises(ValueError, match="min_depth_mm < max_depth_mm"):
+        SegmentationParams(min_depth_mm=900, max_depth_mm=800)
+    with pytest.raises(ValueError, match="jump_mm"):
+        SegmentationParams(jump_mm=0)
+
+
+def test_other_resolutions_use_a_matching_coarse_grid(model):
+    kinect_v2 = Intrinsics(365.0, 365.0, 256.0, 212.0, 512, 424)
+    renderer = SceneRenderer(model, kinect_v2)
+    thetas = motion_thetas("pointing", 30, 2)
+    depth, labels = renderer.render(
+        thetas[10], renderer.torso_centre(thetas), np.random.default_rng(0), labels=True
+    )
+    seg = segment_hand(DepthFrame(depth, kinect_v2))
+    hand = (labels == HAND) & (depth > 0)
+    assert seg.info["stride"] == 3
+    assert (hand & seg.mask).sum() / seg.mask.sum() >= 0.85
+    assert (hand & seg.mask).sum() / hand.sum() >= 0.9
