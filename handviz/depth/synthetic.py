@@ -491,6 +491,51 @@ def motion_thetas(motion: str | Motion, n_frames: int, seed: int = 0, fps: float
     return prepare_thetas(motion(n_frames, seed, fps=fps))[0]
 
 
+class SyntheticScene:
+    """One synthetic recording's worth of frames, rendered on demand.
+
+    The poses come from the motion; the torso stands beside their mean wrist (jittered by the
+    seed); frame k's sensor noise is seeded by (seed, k), so a frame is the same every time it is
+    rendered, in whatever order.
+    """
+
+    def __init__(
+        self,
+        motion: str | Motion = DEFAULT_MOTION,
+        n_frames: int = 90,
+        seed: int = 0,
+        intrinsics: Intrinsics = KINECT_V1,
+        noise: bool | KinectNoise = True,
+        fps: float = 30.0,
+        model: HandModel | None = None,
+    ):
+        self.model = model or HandModel()
+        self.seed = int(seed)
+        self.fps = float(fps)
+        self.intrinsics = intrinsics
+        self.thetas = motion_thetas(motion, n_frames, seed, fps)
+        if isinstance(noise, KinectNoise):
+            effects = noise
+        else:
+            effects = KinectNoise() if noise else KinectNoise().sensor_free()
+        self.renderer = SceneRenderer(self.model, intrinsics, effects)
+        self.torso = self.renderer.torso_centre(self.thetas, np.random.default_rng([seed, 1]))
+        self._frames = self.model.frames_batch(self.thetas)
+
+    def __len__(self) -> int:
+        return len(self.thetas)
+
+    @property
+    def timestamps(self) -> np.ndarray:
+        return np.arange(len(self)) / self.fps
+
+    def depth(self, k: int) -> np.ndarray:
+        """Frame k: (H, W) float32 mm, rounded to whole mm as a recording stores it."""
+        rng = np.random.default_rng([self.seed, 2, k])
+        d = self.renderer.render(self.thetas[k], self.torso, rng, frames=self._frames[k])
+        return np.rint(d)
+
+
 def synthesize(
     motion: str | Motion = DEFAULT_MOTION,
     n_frames: int = 90,
@@ -505,27 +550,18 @@ def synthesize(
 
     Returns ``depth`` (N, H, W) uint16 mm, ``intrinsics`` (the object), ``timestamps`` (N,) s and
     ``theta`` (N, 21) ground truth. ``noise`` True uses :class:`KinectNoise` defaults, False the
-    same scene without sensor effects, or pass a :class:`KinectNoise`.
+    same scene without sensor effects, or pass a :class:`KinectNoise`. ``progress(1)`` is called
+    after each frame.
     """
-    model = model or HandModel()
-    thetas = motion_thetas(motion, n_frames, seed, fps)
-    if isinstance(noise, KinectNoise):
-        effects = noise
-    else:
-        effects = KinectNoise() if noise else KinectNoise().sensor_free()
-    renderer = SceneRenderer(model, intrinsics, effects)
-    rng = np.random.default_rng([seed, 1])
-    torso = renderer.torso_centre(thetas, rng)
-    frames = model.frames_batch(thetas)
+    scene = SyntheticScene(motion, n_frames, seed, intrinsics, noise, fps, model)
     depth = np.empty((n_frames, *intrinsics.shape), dtype=np.uint16)
     for k in range(n_frames):
-        d = renderer.render(thetas[k], torso, rng, frames=frames[k])
-        depth[k] = np.clip(np.rint(d), 0, 65535)
+        depth[k] = np.clip(scene.depth(k), 0, 65535)
         if progress is not None:
             progress(1)
     return {
         "depth": depth,
         "intrinsics": intrinsics,
-        "timestamps": np.arange(n_frames) / fps,
-        "theta": thetas,
+        "timestamps": scene.timestamps,
+        "theta": scene.thetas,
     }
