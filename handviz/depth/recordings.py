@@ -385,7 +385,7 @@ def _timestamps_from_names(files: Sequence[Path], fps: float) -> np.ndarray:
 
 def read_image_folder(
     path: str | Path,
-    intrinsics: Intrinsics | None = None,
+    intrinsics: Intrinsics | Sequence[float] | None = None,
     depth_unit_mm: float | None = None,
     sensor: str | None = None,
     fps: float | None = None,
@@ -393,8 +393,9 @@ def read_image_folder(
 ) -> Recording:
     """A folder of 16-bit PNG depth images (or NYU RGB frames), one frame a file.
 
-    Intrinsics and the depth unit come from, in this order: the arguments, ``sensor`` (a key of
-    :data:`SENSORS`), the folder's ``intrinsics.json``. NYU frames need none of them. File names
+    Intrinsics and the depth unit come from, in this order: the arguments (``intrinsics`` an
+    :class:`Intrinsics` or fx, fy, cx, cy), ``sensor`` (a key of :data:`SENSORS`), the folder's
+    ``intrinsics.json``. NYU frames need none of them. File names
     are sorted naturally; a trailing frame number in every name sets the timestamps
     (number / fps), so every-20th-frame folders keep their timing.
     """
@@ -408,6 +409,11 @@ def read_image_folder(
     info = _load_intrinsics_json(info_path) if info_path.is_file() else {}
     known = _sensor(sensor, folder) if sensor else (SENSORS["nyu"] if nyu else None)
     h, w = first.shape[:2]
+    if intrinsics is not None and not isinstance(intrinsics, Intrinsics):
+        try:  # fx, fy, cx, cy: the size is the images'
+            intrinsics = Intrinsics.from_array(intrinsics, w, h)
+        except ValueError as exc:
+            raise RecordingError(f"{folder}: bad intrinsics {intrinsics!r}: {exc}") from None
     if intrinsics is None:
         if known is not None:
             intrinsics = known.intrinsics
@@ -618,6 +624,11 @@ def read_cloud_files(
 ) -> Recording:
     """PLY/PCD point clouds, one frame a file, each rendered into a depth image."""
     intr = intrinsics or KINECT_V1
+    if not isinstance(intr, Intrinsics):
+        raise RecordingError(
+            f"{where or files[0]}: point clouds need full intrinsics (fx, fy, cx, cy, width, "
+            f"height) to be seen through, got {intrinsics!r}"
+        )
     fps = float(fps or DEFAULT_FPS)
     depths = []
     for f in files:
@@ -641,7 +652,7 @@ def read_cloud_files(
 def open_recording(
     path: str | Path,
     *,
-    intrinsics: Intrinsics | None = None,
+    intrinsics: Intrinsics | Sequence[float] | None = None,
     depth_unit_mm: float | None = None,
     sensor: str | None = None,
     fps: float | None = None,
