@@ -23,6 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the motion and the noise (0)")
     p.add_argument("--fps", type=_positive_float, default=30.0, help="frame rate (30)")
     p.add_argument("--no-noise", action="store_true", help="exact depth, no sensor effects")
+    p.add_argument(
+        "--no-wall", action="store_true", help="no wall behind (0 = no reading there; smaller)"
+    )
     p.add_argument("--out", type=Path, required=True, help="output file, .npz")
     p.set_defaults(func=run_synth)
 
@@ -87,19 +90,22 @@ def _progress(total: int | None, desc: str):
 def run_synth(args) -> int:
     from handviz import __version__
     from handviz.depth.recordings import save_recording
-    from handviz.depth.synthetic import synthesize
+    from handviz.depth.synthetic import KinectNoise, synthesize
 
+    effects = KinectNoise(wall_mm=None) if args.no_wall else KinectNoise()
+    if args.no_noise:
+        effects = effects.sensor_free()
     with _progress(args.frames, f"synth {args.motion}") as bar:
         out = synthesize(
-            args.motion, args.frames, args.seed, noise=not args.no_noise, fps=args.fps,
-            progress=bar.update,
-        )  # fmt: skip
+            args.motion, args.frames, args.seed, noise=effects, fps=args.fps, progress=bar.update
+        )
     meta = {
         "generator": f"handviz {__version__} synth",
         "command": _command_line(args),
         "motion": args.motion,
         "seed": args.seed,
         "noise": not args.no_noise,
+        "wall_mm": effects.wall_mm,
     }
     path = save_recording(args.out, **out, meta=meta)
     print(f"wrote {path}: {args.frames} frames of {args.motion}, {_size(path)}")
@@ -112,6 +118,8 @@ def _command_line(args) -> str:
         parts.append(f"--fps {args.fps:g}")
     if args.no_noise:
         parts.append("--no-noise")
+    if args.no_wall:
+        parts.append("--no-wall")
     parts.append(f"--out {args.out.name}")
     return " ".join(parts)
 

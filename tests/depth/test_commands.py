@@ -22,6 +22,16 @@ def test_synth_writes_a_recording_with_ground_truth(tmp_path, capsys):
     np.testing.assert_array_equal(rec.depth_array(), expected["depth"])
 
 
+def test_synth_without_wall_or_noise(tmp_path):
+    out = tmp_path / "bare.npz"
+    assert main(["synth", "--frames", "2", "--no-wall", "--no-noise", "--out", str(out)]) == 0
+    rec = open_recording(out)
+    assert rec.meta["wall_mm"] is None and rec.meta["noise"] is False
+    depth = rec[1].depth
+    assert (depth == 0).mean() > 0.3  # nothing behind the torso and the arm
+    assert "--no-wall" in rec.meta["command"] and "--no-noise" in rec.meta["command"]
+
+
 def test_synth_options_are_checked(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["synth", "--motion", "wave", "--out", str(tmp_path / "x.npz")])
