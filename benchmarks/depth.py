@@ -1,0 +1,77 @@
+"""Depth input speed: back-projection plus hand segmentation, and synthetic rendering (640 x 480).
+
+Goals (issue 4): segmentation with back-projection at 300+ frames per second, synthetic
+rendering at 30+ frames per second, so that neither limits a 30 fps stream.
+Run: python benchmarks/depth.py   (the real SR305 frames are used when ../shared is found)
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core
+
+
+from handviz import HandModel  # noqa: E402
+from handviz.depth.camera import KINECT_V1, backproject  # noqa: E402
+from handviz.depth.frames import DepthFrame  # noqa: E402
+from handviz.depth.recordings import open_recording  # noqa: E402
+from handviz.depth.segmentation import segment_hand  # noqa: E402
+from handviz.depth.synthetic import SyntheticScene, render_depth  # noqa: E402
+
+SR305_DATA = Path("shared") / "data" / "realsense-sr305-hand"
+
+
+def find_sr305() -> list[Path]:
+    for parent in Path(__file__).resolve().parents:
+        if (parent / SR305_DATA).is_dir():
+            return sorted(p for p in (parent / SR305_DATA).iterdir() if p.is_dir())
+    return []
+
+
+def per_frame(fn, items, repeats: int) -> float:
+    """Best (over ``repeats``) mean seconds per item of ``fn`` over ``items``."""
+    fn(items[0])
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        for item in items:
+            fn(item)
+        best = min(best, (time.perf_counter() - t) / len(items))
+    return best
+
+
+def line(label: str, seconds: float, goal_fps: float | None = None) -> None:
+    fps = 1.0 / seconds
+    text = f"{label:44s} {seconds * 1e3:7.2f} ms  {fps:8.1f} fps"
+    if goal_fps:
+        text += f"   goal >= {goal_fps:g} fps   ratio {fps / goal_fps:.2f}"
+    print(text)
+
+
+def main() -> None:
+    model = HandModel()
+    scene = SyntheticScene("random_walk", n_frames=30, seed=0)
+    synthetic = [DepthFrame(scene.depth(k), KINECT_V1, k / 30, k) for k in range(len(scene))]
+    real = [f for folder in find_sr305() for f in open_recording(folder, sensor="sr305")]
+
+    full = synthetic[0]
+    line("back-projection, whole frame (all pixels)", per_frame(
+        lambda f: backproject(f.depth, f.intrinsics), [full], 200))  # fmt: skip
+    if real:
+        line(f"segment_hand + points, {len(real)} real SR305 frames",
+             per_frame(segment_hand, real, 10), 300)  # fmt: skip
+    line(f"segment_hand + points, {len(synthetic)} synthetic frames",
+         per_frame(segment_hand, synthetic, 10), 300)  # fmt: skip
+
+    thetas = list(scene.thetas)
+    line("render_depth (the model alone)",
+         per_frame(lambda th: render_depth(model, th, KINECT_V1), thetas, 3), 30)  # fmt: skip
+    line("synthetic frame (scene + Kinect effects)",
+         per_frame(scene.depth, list(range(len(scene))), 3), 30)  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
