@@ -176,7 +176,7 @@ class _Coarse:
     def __init__(self, depth: np.ndarray, intr: Intrinsics, p: SegmentationParams):
         s = p.coarse_stride or max(1, round(intr.width / 160))
         self.s = s
-        d = depth[::s, ::s]
+        d = np.ascontiguousarray(depth[::s, ::s], dtype=np.float32)
         self.d = d
         valid = (d > p.min_depth_mm) & (d < p.max_depth_mm)
         surf = _jump_split(d, valid, p.jump_mm)
@@ -190,17 +190,20 @@ class _Coarse:
         inner[:, 1:] &= lab[:, 1:] == lab[:, :-1]
         inner[:, :-1] &= lab[:, :-1] == lab[:, 1:]
         f = 0.5 * (intr.fx + intr.fy)
-        self.mm_per_px = np.where(surf, d * np.float32(s / f), np.float32(0))  # pixel pitch
+        self.mm_per_px = d * np.float32(s / f)  # the coarse pixel pitch at each depth
         # chessboard distances: cheap, and within a factor sqrt(2) below Euclidean
-        steps = ndi.distance_transform_cdt(inner, metric="chessboard").astype(np.float32)
-        steps[steps < 0] = np.inf  # no edge anywhere (one surface fills the image)
-        half_width = steps * self.mm_per_px
-        core = half_width > p.body_half_width_mm
+        steps = ndi.distance_transform_cdt(inner, metric="chessboard")
+        if steps[0, 0] < 0:  # no edge anywhere: one surface fills the image
+            core = inner
+        else:
+            core = steps * self.mm_per_px > p.body_half_width_mm
         if core.any():
             # the opening: grow the core back by the same half-width, within its own surface.
             # One square window for all (sized at the nearest core depth, so nothing of a
             # body is left as fringe; farther bodies grow more, but only into themselves).
-            near_z = float(np.percentile(d[core], 5))
+            core_z = d[core]
+            k = len(core_z) // 20
+            near_z = float(np.partition(core_z, k)[k])
             r = int(np.ceil(p.body_half_width_mm / (near_z * s / f))) + 1
             core_lab = np.where(core, lab, 0)
             top = ndi.maximum_filter(core_lab, size=2 * r + 1, mode="constant")
@@ -221,31 +224,39 @@ class _Coarse:
         edge = np.ones_like(surf)
         edge[m:-m, m:-m] = False
         self.border_contact = self.limb_mask & edge
-        # limb sizes (seen area in mm^2) and mean depths
-        flat = self.limbs.ravel()
-        area = self.mm_per_px.ravel() ** 2
-        self.limb_area = np.bincount(flat, weights=area, minlength=self.n_limbs + 1)
-        count = np.bincount(flat, minlength=self.n_limbs + 1)
-        dsum = np.bincount(flat, weights=d.ravel(), minlength=self.n_limbs + 1)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            self.limb_depth = dsum / count
+        # limb sizes: seen area in mm^2
+        pitch = self.mm_per_px
+        self.limb_area = np.bincount(
+            self.limbs.ravel(), weights=(pitch * pitch).ravel(), minlength=self.n_limbs + 1
+        )
         self.limb_slices = ndi.find_objects(self.limbs)
+
+    def _values(self, limb: int) -> np.ndarray:
+        sv, su = self.limb_slices[limb - 1]
+        return self.d[sv, su][self.limbs[sv, su] == limb]
 
     def nearest(self, limb: int) -> float:
         """The nearest depth of a limb."""
-        sv, su = self.limb_slices[limb - 1]
-        return float(self.d[sv, su][self.limbs[sv, su] == limb].min())
+        return float(self._values(limb).min())
 
     def candidates(self, p: SegmentationParams) -> list[int]:
+        """Limbs of hand size, nearest (mean depth) first."""
         ids = np.flatnonzero(self.limb_area >= p.min_hand_area_mm2)
         ids = ids[ids > 0]
-        return [int(k) for k in ids[np.argsort(self.limb_depth[ids])]]
+        depth = [float(self._values(int(k)).mean()) for k in ids]
+        self.limb_depth = dict(zip(ids.tolist(), depth, strict=True))
+        return [int(ids[i]) for i in np.argsort(depth)]
+
+
+def _dot(points: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """points (n, 3) . v (3,), without BLAS (whose threads stall on a busy machine)."""
+    return points[:, 0] * v[0] + points[:, 1] * v[1] + points[:, 2] * v[2]
 
 
 def _principal_axis(pts: np.ndarray) -> tuple[np.ndarray, float]:
     """Unit principal direction of points (n, 3) and its elongation (sqrt of eigenvalue ratio)."""
     c = pts - pts.mean(axis=0)
-    w, v = np.linalg.eigh(c.T @ c)
+    w, v = np.linalg.eigh(np.einsum("ni,nj->ij", c, c))
     return v[:, 2], float(np.sqrt(w[2] / max(w[1], 1e-9)))
 
 
@@ -298,16 +309,16 @@ def _find_hand(coarse: _Coarse, limb: int, intr: Intrinsics, p: SegmentationPara
         if axis @ (tip - centre) < 0:
             axis = -axis
         # the tip is now the most distal point along the arm (not, say, a thumb held out)
-        along = rel @ axis
+        along = _dot(rel, axis)
         tip = pts[np.flatnonzero(near)[np.argmax(along[near])]]
         rel = pts - tip
-        along = rel @ axis  # <= 0 towards the forearm
+        along = _dot(rel, axis)  # <= 0 towards the forearm
         across = rel - along[:, None] * axis
         prof = near & (np.linalg.norm(across, axis=1) <= p.max_half_span * hl)
         # sideways across the arm as the camera sees it: perpendicular to axis and view ray
         side_dir = np.cross(axis, tip / np.linalg.norm(tip))
         side_dir /= max(np.linalg.norm(side_dir), 1e-9)
-        cut_at, how, palm_w = _wrist_from_profile(along[prof], across[prof] @ side_dir, p)
+        cut_at, how, palm_w = _wrist_from_profile(along[prof], _dot(across[prof], side_dir), p)
         info.update(axis_elongation=round(elong, 2), palm_width_mm=round(palm_w, 1))
         if palm_w < p.min_palm_width_mm:
             how = "none (too narrow for a palm)"
@@ -316,7 +327,7 @@ def _find_hand(coarse: _Coarse, limb: int, intr: Intrinsics, p: SegmentationPara
         axis = tip - pts[near].mean(axis=0)
         n = np.linalg.norm(axis)
         axis = axis / n if n > 1e-6 else np.array([0.0, -1.0, 0.0])
-        along = rel @ axis
+        along = _dot(rel, axis)
         cut_at, how = -np.inf, "none (no forearm in view)"
     keep = near & (along >= cut_at)
     hand_area = float(area[keep].sum())
@@ -352,7 +363,7 @@ def _with_small_pieces(coarse: _Coarse, found, intr: Intrinsics, p: Segmentation
     rel = opts - tip
     ok = (
         (opts[:, 2] <= pts[:, 2].max())
-        & (rel @ axis >= cut_at)
+        & (_dot(rel, axis) >= cut_at)
         & (np.linalg.norm(rel, axis=1) <= p.max_reach * p.hand_length_mm)
     )
     if not ok.any():
@@ -419,7 +430,7 @@ def segment_hand(frame: DepthFrame, params: SegmentationParams | None = None) ->
         if best is not None and bound <= best[0]:
             continue
         found, info = _find_hand(coarse, limb, intr, p)
-        tried.append({"limb_depth_mm": round(float(coarse.limb_depth[limb])), **info})
+        tried.append({"limb_depth_mm": round(coarse.limb_depth[limb]), **info})
         if found is not None and (best is None or info["score"] > best[0]):
             best = (info["score"], found, info)
     if best is not None:
@@ -444,60 +455,61 @@ def _refine(frame: DepthFrame, coarse: _Coarse, found, p: SegmentationParams, in
     s, half = coarse.s, coarse.s // 2
     intr = frame.intrinsics
     h, w = frame.depth.shape
-    # coarse cells around the hand, and the full-resolution pixels nearest to them
+    # coarse cells around the hand; cell (r, c) covers the full-resolution pixels nearest to
+    # coarse pixel (r, c): rows r*s - half .. r*s - half + s - 1
     r0, c0 = int(vv.min()) - 1, int(uu.min()) - 1
-    r1, c1 = int(vv.max()) + 2, int(uu.max()) + 2
-    v0, v1 = max(r0 * s - half, 0), min(r1 * s - half, h)
-    u0, u1 = max(c0 * s - half, 0), min(c1 * s - half, w)
-    z = np.full((r1 - r0, c1 - c0), np.inf, dtype=np.float32)
+    nr, nc = int(vv.max()) + 2 - r0, int(uu.max()) + 2 - c0
+    z = np.full((nr, nc), np.inf, dtype=np.float32)
     z[vv - r0, uu - c0] = pts[:, 2]
-    lo = ndi.minimum_filter(z, size=3, mode="constant", cval=np.inf)
-    z[np.isinf(z)] = -np.inf
-    hi = ndi.maximum_filter(z, size=3, mode="constant", cval=-np.inf)
-    rows = np.clip((np.arange(v0, v1) + half) // s - r0, 0, r1 - r0 - 1)
-    cols = np.clip((np.arange(u0, u1) + half) // s - c0, 0, c1 - c0 - 1)
-    crop = frame.depth[v0:v1, u0:u1]
     m = np.float32(p.depth_margin_mm)
-    cand = (crop >= lo[rows][:, cols] - m) & (crop <= hi[rows][:, cols] + m)
-    cv, cu = np.nonzero(cand)
+    lo = ndi.minimum_filter(z, size=3, mode="constant", cval=np.inf) - m
+    z[np.isinf(z)] = -np.inf
+    hi = ndi.maximum_filter(z, size=3, mode="constant", cval=-np.inf) + m
+    # the cells' pixels (zero outside the image), each compared with its cell's depth range
+    v0, u0 = r0 * s - half, c0 * s - half
+    crop = np.zeros((nr * s, nc * s), dtype=np.float32)
+    a0, a1 = max(v0, 0), min(v0 + nr * s, h)
+    b0, b1 = max(u0, 0), min(u0 + nc * s, w)
+    crop[a0 - v0 : a1 - v0, b0 - u0 : b1 - u0] = frame.depth[a0:a1, b0:b1]
+    cells = crop.reshape(nr, s, nc, s)
+    cand = (cells >= lo[:, None, :, None]) & (cells <= hi[:, None, :, None])
+    cv, cu = np.nonzero(cand.reshape(nr * s, nc * s))
+    # world coordinates, and the cut tested there (the camera-to-world flip keeps dot products)
     zc = crop[cv, cu].astype(float)
-    cam = np.empty((len(zc), 3))
-    cam[:, 0] = (cu + u0 - intr.cx) * zc / intr.fx
-    cam[:, 1] = (cv + v0 - intr.cy) * zc / intr.fy
-    cam[:, 2] = zc
-    rel = cam - tip
-    keep = (rel @ axis >= cut_at) & (
-        np.einsum("ij,ij->i", rel, rel) <= (p.max_reach * p.hand_length_mm) ** 2
+    wx = (cu + (u0 - intr.cx)) * zc / intr.fx
+    wy = (cv + (v0 - intr.cy)) * zc / -intr.fy
+    wz = -zc
+    tw, aw = camera_to_world(tip), camera_to_world(axis)
+    dx, dy, dz = wx - tw[0], wy - tw[1], wz - tw[2]
+    keep = (dx * aw[0] + dy * aw[1] + dz * aw[2] >= cut_at) & (
+        dx * dx + dy * dy + dz * dz <= (p.max_reach * p.hand_length_mm) ** 2
     )
-    cv, cu, cam = cv[keep], cu[keep], cam[keep]
-    sel = np.zeros(cand.shape, dtype=bool)
-    sel[cv, cu] = True
+    idx = np.flatnonzero(keep)
+    kv, ku = cv[idx], cu[idx]
+    sel = np.zeros((nr * s, nc * s), dtype=bool)
+    sel[kv, ku] = True
     # only the pieces that hold a pixel the coarse search called hand
     labels, _ = ndi.label(sel, structure=_CROSS)
-    seeds = labels[vv * s - v0, uu * s - u0]
     good = np.zeros(labels.max() + 1, dtype=bool)
-    good[seeds] = True
+    good[labels[(vv - r0) * s + half, (uu - c0) * s + half]] = True
     good[0] = False
-    sel = good[labels]
-    if not sel.any():
+    fine = good[labels[kv, ku]]
+    if not fine.any():
         raise SegmentationError(f"frame {frame.index}: the hand found on the coarse grid is empty")
+    sel[kv[~fine], ku[~fine]] = False
+    idx = idx[fine]
+    points = np.stack([wx[idx], wy[idx], wz[idx]], axis=1)  # row-major, like the image
+    inside = sel[a0 - v0 : a1 - v0, b0 - u0 : b1 - u0]
     mask = np.zeros((h, w), dtype=bool)
-    mask[v0:v1, u0:u1] = sel
+    mask[a0:a1, b0:b1] = inside
     hand_depth = np.zeros((h, w), dtype=np.float32)
-    hand_depth[v0:v1, u0:u1] = np.where(sel, crop, np.float32(0))
-    rows_any, cols_any = np.flatnonzero(sel.any(axis=1)), np.flatnonzero(sel.any(axis=0))
-    bbox = (
-        int(cols_any[0]) + u0,
-        int(rows_any[0]) + v0,
-        int(cols_any[-1]) + u0 + 1,
-        int(rows_any[-1]) + v0 + 1,
-    )
-    # row-major over the crop is row-major over the image
-    points = camera_to_world(cam[sel[cv, cu]])
+    hand_depth[a0:a1, b0:b1] = np.where(inside, frame.depth[a0:a1, b0:b1], np.float32(0))
+    rows, cols = cv[idx] + v0, cu[idx] + u0
+    bbox = (int(cols.min()), int(rows[0]), int(cols.max()) + 1, int(rows[-1]) + 1)
     cut_point = tip + cut_at * axis if np.isfinite(cut_at) else None
     info.update(
-        tip=camera_to_world(tip),
-        axis=camera_to_world(axis),
+        tip=tw,
+        axis=aw,
         wrist=None if cut_point is None else camera_to_world(cut_point),
         stride=s,
         n_points=int(len(points)),
