@@ -138,8 +138,17 @@ def backproject(
         if mask.shape != depth_mm.shape:
             raise ValueError(f"mask has shape {mask.shape}, the depth image {depth_mm.shape}")
         keep &= mask
-    v, u = np.nonzero(keep)
-    return pixels_to_world(u, v, depth_mm[v, u], intr)
+    if np.count_nonzero(keep) < keep.size // 2:
+        v, u = np.nonzero(keep)
+        return pixels_to_world(u, v, depth_mm[v, u], intr)
+    # mostly full: pick from the ray grids directly (cheaper than pixel indices)
+    ru, rv = _ray_grid(intr)
+    z = depth_mm[keep].astype(float)
+    out = np.empty((len(z), 3))
+    np.multiply(np.broadcast_to(ru, keep.shape)[keep], z, out=out[:, 0])
+    np.multiply(np.broadcast_to(rv[:, None], keep.shape)[keep], -z, out=out[:, 1])
+    np.negative(z, out=out[:, 2])
+    return out
 
 
 def project(

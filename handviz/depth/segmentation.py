@@ -25,7 +25,8 @@ border" works alone. What tells a hand apart here is shape, measured in mm:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy import ndimage as ndi
@@ -118,26 +119,54 @@ class SegmentationParams:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
 
 
-@dataclass
 class HandSegment:
     """The hand cut out of one frame.
 
-    ``mask`` (H, W) bool, ``points`` (P, 3) world mm of the masked pixels (row-major), ``depth``
+    ``points`` (P, 3) world mm of the hand's pixels (row-major), ``mask`` (H, W) bool, ``depth``
     (H, W) float32 with everything but the hand set to 0, ``bbox`` (u0, v0, u1, v1) pixel box of
-    the mask with exclusive ends (``depth[v0:v1, u0:u1]`` is the crop), ``info`` what was found:
-    ``tip``, ``wrist`` and ``axis`` (world; the axis points from the wrist towards the fingers),
-    ``cut`` (whether a wrist cut was made and how it was found), ``candidates`` tried, and more.
+    the mask with exclusive ends (``depth[v0:v1, u0:u1]`` is the crop, also ``crop_depth``),
+    ``info`` what was found: ``tip``, ``wrist`` and ``axis`` (world; the axis points from the
+    wrist towards the fingers; ``wrist`` None when nothing was cut), ``cut`` (how the wrist was
+    found), ``candidates`` tried, and more. The full-size ``mask`` and ``depth`` are made on first
+    use from the crop.
     """
 
-    mask: np.ndarray
-    points: np.ndarray
-    depth: np.ndarray
-    bbox: tuple[int, int, int, int]
-    info: dict = field(default_factory=dict)
+    def __init__(
+        self,
+        points: np.ndarray,
+        crop_depth: np.ndarray,
+        bbox: tuple[int, int, int, int],
+        shape: tuple[int, int],
+        info: dict | None = None,
+    ):
+        self.points = points
+        self.crop_depth = crop_depth
+        self.bbox = bbox
+        self.shape = shape
+        self.info = info if info is not None else {}
 
     @property
     def n_points(self) -> int:
         return len(self.points)
+
+    @cached_property
+    def depth(self) -> np.ndarray:
+        out = np.zeros(self.shape, dtype=np.float32)
+        u0, v0, u1, v1 = self.bbox
+        out[v0:v1, u0:u1] = self.crop_depth
+        return out
+
+    @cached_property
+    def mask(self) -> np.ndarray:
+        out = np.zeros(self.shape, dtype=bool)
+        u0, v0, u1, v1 = self.bbox
+        out[v0:v1, u0:u1] = self.crop_depth > 0
+        return out
+
+    def __repr__(self) -> str:
+        return (
+            f"HandSegment({self.n_points} points, bbox={self.bbox}, cut={self.info.get('cut')!r})"
+        )
 
 
 def _jump_split(d: np.ndarray, valid: np.ndarray, jump: float) -> np.ndarray:
@@ -499,13 +528,10 @@ def _refine(frame: DepthFrame, coarse: _Coarse, found, p: SegmentationParams, in
     sel[kv[~fine], ku[~fine]] = False
     idx = idx[fine]
     points = np.stack([wx[idx], wy[idx], wz[idx]], axis=1)  # row-major, like the image
-    inside = sel[a0 - v0 : a1 - v0, b0 - u0 : b1 - u0]
-    mask = np.zeros((h, w), dtype=bool)
-    mask[a0:a1, b0:b1] = inside
-    hand_depth = np.zeros((h, w), dtype=np.float32)
-    hand_depth[a0:a1, b0:b1] = np.where(inside, frame.depth[a0:a1, b0:b1], np.float32(0))
-    rows, cols = cv[idx] + v0, cu[idx] + u0
-    bbox = (int(cols.min()), int(rows[0]), int(cols.max()) + 1, int(rows[-1]) + 1)
+    rows, cols = cv[idx], cu[idx]
+    r_lo, r_hi, c_lo, c_hi = int(rows[0]), int(rows[-1]) + 1, int(cols.min()), int(cols.max()) + 1
+    crop_depth = np.where(sel[r_lo:r_hi, c_lo:c_hi], crop[r_lo:r_hi, c_lo:c_hi], np.float32(0))
+    bbox = (c_lo + u0, r_lo + v0, c_hi + u0, r_hi + v0)
     cut_point = tip + cut_at * axis if np.isfinite(cut_at) else None
     info.update(
         tip=tw,
@@ -514,4 +540,4 @@ def _refine(frame: DepthFrame, coarse: _Coarse, found, p: SegmentationParams, in
         stride=s,
         n_points=int(len(points)),
     )
-    return HandSegment(mask, points, hand_depth, bbox, info)
+    return HandSegment(points, crop_depth, bbox, (h, w), info)

@@ -116,12 +116,22 @@ def _intersect(shape: _Shape, ru: np.ndarray, rv: np.ndarray) -> np.ndarray:
 
 
 def cast(
-    shapes: list[_Shape], intr: Intrinsics, labels: bool = False
+    shapes: list[_Shape],
+    intr: Intrinsics,
+    labels: bool = False,
+    background: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """Z-buffer the shapes: depth (H, W) float32 mm (0 = nothing) and optionally labels."""
+    """Z-buffer the shapes: depth (H, W) float32 mm (0 = nothing) and optionally labels.
+
+    ``background`` (depth with inf for nothing, labels) is what lies behind the shapes.
+    """
     ru, rv = _ray_grid(intr)
-    depth = np.full(intr.shape, np.inf, dtype=np.float32)
-    lab = np.zeros(intr.shape, dtype=np.uint8) if labels else None
+    if background is None:
+        depth = np.full(intr.shape, np.inf, dtype=np.float32)
+        lab = np.zeros(intr.shape, dtype=np.uint8) if labels else None
+    else:
+        depth = background[0].copy()
+        lab = background[1].copy() if labels else None
     for shape in shapes:
         box = _pixel_box(shape, intr)
         if box is None:
@@ -218,7 +228,7 @@ class KinectNoise:
         """The sensor effects applied to an exact depth image (H, W) mm; returns a new image."""
         z = np.asarray(depth, dtype=np.float32)
         valid = z > 0
-        drop = np.zeros(z.shape, dtype=bool)
+        drop = ~valid
         if self.shadow:
             drop |= self.shadow_mask(z, intr)
         if self.edge_hole_probability > 0:
@@ -228,25 +238,26 @@ class KinectNoise:
             ring[:-1] |= edges[1:]
             ring[:, 1:] |= edges[:, :-1]
             ring[:, :-1] |= edges[:, 1:]
-            p = np.where(edges, self.edge_hole_probability, self.edge_hole_probability / 2)
-            drop |= ring & (rng.random(z.shape, dtype=np.float32) < p)
-        out = z.copy()
+            at = np.flatnonzero(ring)
+            p = np.where(edges.ravel()[at], np.float32(1), np.float32(0.5))
+            p *= np.float32(self.edge_hole_probability)
+            drop.ravel()[at[rng.random(len(at), dtype=np.float32) < p]] = True
+        out = z
         if self.axial_noise:
-            idx = np.flatnonzero(valid)
-            zz = out.ravel()[idx]
-            zz += self.axial_sigma_mm(zz) * rng.standard_normal(len(idx), dtype=np.float32)
-            out.ravel()[idx] = zz
+            noise = rng.standard_normal(z.shape, dtype=np.float32)
+            out = z + self.axial_sigma_mm(z) * noise
         if self.quantise:
             fb = np.float32(intr.fx * self.baseline_mm)
             step = np.float32(self.disparity_step_px)
-            with np.errstate(divide="ignore"):
-                disparity = np.where(valid, fb / np.maximum(out, 1.0), 0.0).astype(np.float32)
-                q = np.rint(disparity / step) * step
-                out = np.where(valid & (q > 0), fb / q, 0.0).astype(np.float32)
+            disparity = fb / np.maximum(out, np.float32(1))
+            q = np.maximum(np.rint(disparity / step), np.float32(1)) * step
+            out = fb / q
+        elif out is z:
+            out = z.copy()
         if self.speckle_probability > 0:
             n = rng.binomial(z.size, self.speckle_probability)
             drop.ravel()[rng.integers(0, z.size, n)] = True
-        out[drop | ~valid | (out < self.min_range_mm) | (out > self.max_range_mm)] = 0.0
+        out[drop | (out < self.min_range_mm) | (out > self.max_range_mm)] = 0.0
         return out
 
     def shadow_mask(self, depth: np.ndarray, intr: Intrinsics) -> np.ndarray:
@@ -294,22 +305,38 @@ class SceneRenderer:
         self.intrinsics = intrinsics
         self.noise = noise if noise is not None else KinectNoise()
         self._wall = None
+        self._background: tuple | None = None  # (torso centre, depth, labels): the static part
 
-    def extra_shapes(self, palm_frame: np.ndarray, torso_centre: np.ndarray | None) -> list:
-        """Forearm and torso in the camera frame (the wall is handled per pixel)."""
+    def forearm_shapes(self, palm_frame: np.ndarray) -> list[_Shape]:
+        """The forearm (camera frame): from 10 mm inside the palm along the wrist's -y."""
         n = self.noise
-        out = []
-        if n.forearm:
-            along = np.eye(4)
-            along[1, 3] = 10.0 - n.forearm_length_mm / 2  # from 10 mm inside the palm downwards
-            pose = _WORLD_TO_CAMERA @ palm_frame @ along @ _Z_TO_Y
-            rx, ry = n.forearm_radii_mm
-            out.append(_Shape("cylinder", pose, (rx, ry, n.forearm_length_mm), FOREARM))
-        if n.torso and torso_centre is not None:
+        if not n.forearm:
+            return []
+        along = np.eye(4)
+        along[1, 3] = 10.0 - n.forearm_length_mm / 2
+        pose = _WORLD_TO_CAMERA @ palm_frame @ along @ _Z_TO_Y
+        rx, ry = n.forearm_radii_mm
+        return [_Shape("cylinder", pose, (rx, ry, n.forearm_length_mm), FOREARM)]
+
+    def background(self, torso_centre: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """The static scene: torso and wall, depth (inf = nothing) and labels (cached)."""
+        key = None if torso_centre is None else tuple(np.asarray(torso_centre, dtype=float))
+        if self._background is not None and self._background[0] == key:
+            return self._background[1], self._background[2]
+        shapes = []
+        if self.noise.torso and torso_centre is not None:
             pose = np.eye(4)
             pose[:3, 3] = np.asarray(torso_centre, dtype=float) * [1.0, -1.0, -1.0]
-            out.append(_Shape("ellipsoid", pose, tuple(n.torso_radii_mm), TORSO))
-        return out
+            shapes.append(_Shape("ellipsoid", pose, tuple(self.noise.torso_radii_mm), TORSO))
+        depth, lab = cast(shapes, self.intrinsics, labels=True)
+        empty = depth == 0
+        if self.noise.wall_mm is not None:
+            depth[empty] = self.wall_depth()[empty]
+            lab[empty] = WALL
+        else:
+            depth[empty] = np.inf
+        self._background = (key, depth, lab)
+        return depth, lab
 
     def wall_depth(self) -> np.ndarray:
         """The wall's depth at every pixel (cached): a plane at wall_mm, tilted about y."""
@@ -345,13 +372,8 @@ class SceneRenderer:
         if frames is None:
             arr, _ = prepare_theta(theta)
             frames = self.model.frames_batch(arr[None])[0]
-        shapes = hand_shapes(self.model, frames) + self.extra_shapes(frames[0], torso_centre)
-        depth, lab = cast(shapes, self.intrinsics, labels=labels)
-        if self.noise.wall_mm is not None:
-            empty = depth == 0
-            depth[empty] = self.wall_depth()[empty]
-            if lab is not None:
-                lab[empty] = WALL
+        shapes = hand_shapes(self.model, frames) + self.forearm_shapes(frames[0])
+        depth, lab = cast(shapes, self.intrinsics, labels, self.background(torso_centre))
         if rng is not None:
             depth = self.noise.apply(depth, self.intrinsics, rng)
         return (depth, lab) if labels else depth

@@ -130,3 +130,14 @@ def test_depth_frame_checks_and_points():
         DepthFrame(np.zeros((3, 3)), intr)
     with pytest.raises(ValueError, match="21"):
         DepthFrame(np.zeros((2, 3)), intr, theta=np.zeros(20))
+
+
+@pytest.mark.parametrize("valid_share", [0.2, 0.9, 1.0])
+def test_backproject_sparse_and_dense_frames_agree_with_the_formula(valid_share):
+    rng = np.random.default_rng(5)
+    depth = rng.uniform(300, 3000, SR305.shape).astype(np.float32)
+    depth[rng.random(SR305.shape) > valid_share] = 0
+    v, u = np.nonzero(depth)
+    z = depth[v, u].astype(float)
+    expected = np.stack([(u - SR305.cx) * z / SR305.fx, -(v - SR305.cy) * z / SR305.fy, -z], axis=1)
+    np.testing.assert_allclose(backproject(depth, SR305), expected, rtol=1e-12, atol=1e-9)
