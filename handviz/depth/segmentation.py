@@ -211,37 +211,9 @@ class _Coarse:
         surf = _jump_split(d, valid, p.jump_mm)
         self.surfaces, self.n_surfaces = ndi.label(surf, structure=_CROSS)
         lab = self.surfaces
-        # interior: all 4-neighbours in the same surface; its distance transform is the
-        # distance to the surface's edge (the image border does not count as an edge)
-        inner = surf.copy()
-        inner[1:] &= lab[1:] == lab[:-1]
-        inner[:-1] &= lab[:-1] == lab[1:]
-        inner[:, 1:] &= lab[:, 1:] == lab[:, :-1]
-        inner[:, :-1] &= lab[:, :-1] == lab[:, 1:]
         f = 0.5 * (intr.fx + intr.fy)
         self.mm_per_px = d * np.float32(s / f)  # the coarse pixel pitch at each depth
-        # chessboard distances: cheap, and within a factor sqrt(2) below Euclidean
-        steps = ndi.distance_transform_cdt(inner, metric="chessboard")
-        if steps[0, 0] < 0:  # no edge anywhere: one surface fills the image
-            core = inner
-        else:
-            core = steps * self.mm_per_px > p.body_half_width_mm
-        if core.any():
-            # the opening: grow the core back by the same half-width, within its own surface.
-            # One square window for all (sized at the nearest core depth, so nothing of a
-            # body is left as fringe; farther bodies grow more, but only into themselves).
-            core_z = d[core]
-            k = len(core_z) // 20
-            near_z = float(np.partition(core_z, k)[k])
-            r = int(np.ceil(p.body_half_width_mm / (near_z * s / f))) + 1
-            core_lab = np.where(core, lab, 0)
-            top = ndi.maximum_filter(core_lab, size=2 * r + 1, mode="constant")
-            core_lab[~core] = np.iinfo(core_lab.dtype).max
-            bottom = ndi.minimum_filter(core_lab, size=2 * r + 1, mode="constant")
-            body = surf & ((top == lab) | (bottom == lab))
-        else:
-            body = np.zeros_like(surf)
-        self.body = body
+        self.body = body = self._body(lab, d, s * 2, f, p)
         self.limb_mask = surf & ~body
         self.limbs, self.n_limbs = ndi.label(self.limb_mask, structure=_CROSS)
         # where a limb joins a body of the same surface, and where it leaves the image
@@ -259,6 +231,45 @@ class _Coarse:
             self.limbs.ravel(), weights=(pitch * pitch).ravel(), minlength=self.n_limbs + 1
         )
         self.limb_slices = ndi.find_objects(self.limbs)
+
+    @staticmethod
+    def _body(lab: np.ndarray, d: np.ndarray, s2: int, f: float, p) -> np.ndarray:
+        """Body pixels: thicker than ``body_half_width_mm``, and what lies within that
+        distance of it in the same surface (an opening). Worked out on every second pixel (the
+        scale of a body is tens of mm), then brought back to the grid."""
+        h, w = lab.shape
+        lab2 = lab[::2, ::2]
+        # interior: all 4-neighbours in the same surface; its distance transform is the
+        # distance to the surface's edge (the image border does not count as an edge)
+        inner = lab2 > 0
+        inner[1:] &= lab2[1:] == lab2[:-1]
+        inner[:-1] &= lab2[:-1] == lab2[1:]
+        inner[:, 1:] &= lab2[:, 1:] == lab2[:, :-1]
+        inner[:, :-1] &= lab2[:, :-1] == lab2[:, 1:]
+        pitch = d[::2, ::2] * np.float32(s2 / f)
+        # chessboard distances: cheap, and within a factor sqrt(2) below Euclidean
+        steps = ndi.distance_transform_cdt(inner, metric="chessboard")
+        if steps[0, 0] < 0:  # no edge anywhere: one surface fills the image
+            core = inner
+        else:
+            core = steps * pitch > p.body_half_width_mm
+        if not core.any():
+            return np.zeros((h, w), dtype=bool)
+        # grow the core back by the same half-width, within its own surface: one square window
+        # for all (sized at the nearest core depth, so nothing of a body is left as fringe;
+        # farther bodies grow more, but only into themselves)
+        core_z = d[::2, ::2][core]
+        k = len(core_z) // 20
+        near_z = float(np.partition(core_z, k)[k])
+        size = 2 * int(np.ceil(p.body_half_width_mm / (near_z * s2 / f))) + 3
+        core_lab = np.where(core, lab2, 0)
+        top = ndi.maximum_filter(core_lab, size=size, mode="constant")
+        core_lab[~core] = np.iinfo(core_lab.dtype).max
+        bottom = ndi.minimum_filter(core_lab, size=size, mode="constant")
+        # each half-grid cell stands for its 2 x 2 pixels
+        top = np.repeat(np.repeat(top, 2, axis=0), 2, axis=1)[:h, :w]
+        bottom = np.repeat(np.repeat(bottom, 2, axis=0), 2, axis=1)[:h, :w]
+        return (lab > 0) & ((top == lab) | (bottom == lab))
 
     def _values(self, limb: int) -> np.ndarray:
         sv, su = self.limb_slices[limb - 1]
