@@ -32,45 +32,56 @@ def find_sr305() -> list[Path]:
 
 
 def per_frame(fn, items, repeats: int) -> float:
-    """Best (over ``repeats``) mean seconds per item of ``fn`` over ``items``."""
+    """Mean over ``items`` of the best of ``repeats`` runs of ``fn(item)``, in seconds.
+
+    The best of several runs is the cost of the work itself; on a shared machine the other runs
+    mostly measure the neighbours (the load average is printed with the figures).
+    """
     fn(items[0])
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        for item in items:
+    best = []
+    for item in items:
+        times = []
+        for _ in range(repeats):
+            t = time.perf_counter()
             fn(item)
-        best = min(best, (time.perf_counter() - t) / len(items))
-    return best
+            times.append(time.perf_counter() - t)
+        best.append(min(times))
+    return sum(best) / len(best)
 
 
 def line(label: str, seconds: float, goal_fps: float | None = None) -> None:
     fps = 1.0 / seconds
-    text = f"{label:44s} {seconds * 1e3:7.2f} ms  {fps:8.1f} fps"
+    text = f"{label:40s} {seconds * 1e3:7.2f} ms  {fps:7.1f} fps"
     if goal_fps:
         text += f"   goal >= {goal_fps:g} fps   ratio {fps / goal_fps:.2f}"
     print(text)
 
 
 def main() -> None:
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(
+        f"load average {load:.2f} on {os.cpu_count()} cores; best of repeated runs per frame; "
+        "segment_hand includes back-projecting the hand's points"
+    )
     model = HandModel()
     scene = SyntheticScene("random_walk", n_frames=30, seed=0)
     synthetic = [DepthFrame(scene.depth(k), KINECT_V1, k / 30, k) for k in range(len(scene))]
     real = [f for folder in find_sr305() for f in open_recording(folder, sensor="sr305")]
 
     full = synthetic[0]
-    line("back-projection, whole frame (all pixels)", per_frame(
-        lambda f: backproject(f.depth, f.intrinsics), [full], 200))  # fmt: skip
+    line("back-projection, all 640x480 pixels", per_frame(
+        lambda f: backproject(f.depth, f.intrinsics), [full], 50))  # fmt: skip
     if real:
-        line(f"segment_hand + points, {len(real)} real SR305 frames",
-             per_frame(segment_hand, real, 10), 300)  # fmt: skip
-    line(f"segment_hand + points, {len(synthetic)} synthetic frames",
-         per_frame(segment_hand, synthetic, 10), 300)  # fmt: skip
+        line(f"segment_hand, {len(real)} real SR305 frames",
+             per_frame(segment_hand, real, 15), 300)  # fmt: skip
+    line(f"segment_hand, {len(synthetic)} synthetic frames",
+         per_frame(segment_hand, synthetic, 15), 300)  # fmt: skip
 
     thetas = list(scene.thetas)
-    line("render_depth (the model alone)",
-         per_frame(lambda th: render_depth(model, th, KINECT_V1), thetas, 3), 30)  # fmt: skip
-    line("synthetic frame (scene + Kinect effects)",
-         per_frame(scene.depth, list(range(len(scene))), 3), 30)  # fmt: skip
+    line("render_depth, the model alone",
+         per_frame(lambda th: render_depth(model, th, KINECT_V1), thetas, 5), 30)  # fmt: skip
+    line("synthetic frame, scene + Kinect effects",
+         per_frame(scene.depth, list(range(len(scene))), 5), 30)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -36,6 +36,7 @@ from handviz.depth.frames import DepthFrame
 
 _CROSS = ndi.generate_binary_structure(2, 1)
 _SQUARE = ndi.generate_binary_structure(2, 2)
+_SQUARE_5 = np.ones((5, 5), dtype=bool)
 # (pixel, its neighbour) slice pairs for the 4 direct neighbours
 _DIRECT_NEIGHBOURS = [
     (
@@ -392,13 +393,19 @@ def _with_small_pieces(coarse: _Coarse, found, intr: Intrinsics, p: Segmentation
     v1, u1 = int(vv.max()) + m + 1, int(uu.max()) + m + 1
     hand = np.zeros(coarse.limbs[v0:v1, u0:u1].shape, dtype=bool)
     hand[vv - v0, uu - u0] = True
-    around = ndi.binary_dilation(hand, _SQUARE, iterations=2) & ~hand
+    around = ndi.binary_dilation(hand, _SQUARE_5) & ~hand
     limbs = coarse.limbs[v0:v1, u0:u1]
     touching = np.unique(limbs[around & (limbs > 0)])
     small = touching[coarse.limb_area[touching] < p.min_hand_area_mm2]
     if len(small) == 0:
         return found
-    ov, ou = np.nonzero(np.isin(coarse.limbs, small))
+    pieces = []
+    for k in small:
+        sv, su = coarse.limb_slices[k - 1]
+        lv, lu = np.nonzero(coarse.limbs[sv, su] == k)
+        pieces.append((lv + sv.start, lu + su.start))
+    ov = np.concatenate([a for a, _ in pieces])
+    ou = np.concatenate([b for _, b in pieces])
     opts = _coarse_points(coarse.d, ov, ou, intr, coarse.s)
     rel = opts - tip
     ok = (
