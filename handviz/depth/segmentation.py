@@ -87,6 +87,8 @@ class SegmentationParams:
     forearm_window: tuple[float, float] = (1.0, 1.7)
     #: forearm parts with fewer coarse points are "no forearm visible"
     min_forearm_points: int = 8
+    #: a forearm part less elongated than this (principal axes' ratio) gives no direction
+    min_forearm_elongation: float = 1.5
     #: where the wrist is searched: this range of distances from the tip along the axis
     wrist_window: tuple[float, float] = (0.25, 1.3)
     #: a wrist narrowing counts only below a palm at least this wide
@@ -345,10 +347,13 @@ def _find_hand(coarse: _Coarse, limb: int, intr: Intrinsics, p: SegmentationPara
     if forearm.sum() >= p.min_forearm_points:
         centre = pts[forearm].mean(axis=0)
         axis, elong = _principal_axis(pts[forearm])
-        if elong < 1.3:  # a blob, not a forearm: use the direction from it to the tip
-            axis = (tip - centre) / np.linalg.norm(tip - centre)
-        if axis @ (tip - centre) < 0:
+        to_tip = (tip - centre) / np.linalg.norm(tip - centre)
+        if axis @ to_tip < 0:
             axis = -axis
+        # a blob (a forearm cut short by the image edge), or a long part that does not point
+        # at the tip (not the forearm): use the direction from it to the tip instead
+        if elong < p.min_forearm_elongation or axis @ to_tip < 0.8:
+            axis = to_tip
         # the tip is now the most distal point along the arm (not, say, a thumb held out)
         along = _dot(rel, axis)
         tip = pts[np.flatnonzero(near)[np.argmax(along[near])]]
@@ -452,10 +457,20 @@ def _wrist_from_profile(along: np.ndarray, side: np.ndarray, p: SegmentationPara
         return lo, "none (nothing of the arm beyond the wrist window)", palm_w
     forearm_w = float(np.median(width[far]))
     wide = width > (1.0 + p.wrist_rise) * forearm_w
-    # from the forearm end towards the tip: the first two wide slices in a row are the palm
-    for i in window[::-1]:
-        if wide[i] and (i == 0 or wide[i - 1]):
-            return -((i + 1) * b), f"narrowing ({forearm_w:.0f} after {width[i]:.0f} mm)", palm_w
+    # the forearm: the longest run of narrow slices in the window (beyond it the arm may run
+    # into something wider, a torso or the image edge); the palm: the first two wide slices in a
+    # row on its tip side
+    narrow = (width[window] > 0) & ~wide[window]
+    best_len, best_start, run = 0, None, 0
+    for j, is_narrow in enumerate(narrow):
+        run = run + 1 if is_narrow else 0
+        if run > best_len:
+            best_len, best_start = run, j - run + 1
+    if best_len >= 2:
+        for i in range(int(window[best_start]) - 1, -1, -1):
+            if wide[i] and (i == 0 or wide[i - 1]):
+                how = f"narrowing ({forearm_w:.0f} after {width[i]:.0f} mm)"
+                return -((i + 1) * b), how, palm_w
     return -p.fallback_cut * hl, "fallback (no narrowing seen)", palm_w
 
 
