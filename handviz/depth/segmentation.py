@@ -390,8 +390,9 @@ def _find_hand(coarse: _Coarse, limb: int, intr: Intrinsics, p: SegmentationPara
 
 
 def _with_small_pieces(coarse: _Coarse, found, intr: Intrinsics, p: SegmentationParams):
-    """The hand plus small surfaces beside it and not behind it: fingertips curled towards the
-    camera are split off the hand by a depth jump, but belong to it."""
+    """The hand plus the other limbs' pixels beside it, not behind it and within its reach:
+    fingers curled towards the camera are split off the hand by a depth jump, but belong to it.
+    """
     vv, uu, pts, tip, axis, cut_at = found
     m = 3
     v0, u0 = max(int(vv.min()) - m, 0), max(int(uu.min()) - m, 0)
@@ -401,7 +402,7 @@ def _with_small_pieces(coarse: _Coarse, found, intr: Intrinsics, p: Segmentation
     around = ndi.binary_dilation(hand, _SQUARE_5) & ~hand
     limbs = coarse.limbs[v0:v1, u0:u1]
     touching = np.unique(limbs[around & (limbs > 0)])
-    small = touching[coarse.limb_area[touching] < p.min_hand_area_mm2]
+    small = touching[coarse.limb_area[touching] < p.max_hand_area_mm2]
     if len(small) == 0:
         return found
     pieces = []

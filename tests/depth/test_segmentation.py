@@ -169,3 +169,30 @@ def test_other_resolutions_use_a_matching_coarse_grid(model):
     assert seg.info["stride"] == 3
     assert (hand & seg.mask).sum() / seg.mask.sum() >= 0.85
     assert (hand & seg.mask).sum() / hand.sum() >= 0.9
+
+
+def test_many_synthetic_frames(model):
+    """A sweep over motions, seeds and scenes: nearly all cut within 25 mm of the wrist."""
+    good = total = 0
+    for m, motion in enumerate(
+        ["open_to_fist", "pointing", "pinch", "wrist_rotation", "random_walk"]
+    ):
+        for seed in (6, 7):
+            noise = KinectNoise(wall_mm=None if (m + seed) % 2 else 1800.0)
+            renderer = SceneRenderer(model, noise=noise)
+            thetas = motion_thetas(motion, 80, seed)
+            torso = renderer.torso_centre(thetas, np.random.default_rng(seed))
+            for k in (5, 25, 45, 65):
+                depth, labels = renderer.render(
+                    thetas[k], torso, np.random.default_rng(k), labels=True
+                )
+                seg = segment_hand(DepthFrame(depth, KINECT_V1))
+                hand = (labels == HAND) & (depth > 0)
+                hit = (hand & seg.mask).sum()
+                palm = model.forward(thetas[k]).frames["palm"]
+                below = ((seg.points - palm[:3, 3]) @ palm[:3, 1]).min()
+                precision, recall = hit / seg.mask.sum(), hit / hand.sum()
+                assert precision > 0.6 and recall > 0.8 and below > -60, (motion, seed, k)
+                good += precision >= 0.85 and recall >= 0.9 and below > -25
+                total += 1
+    assert good >= 0.9 * total
