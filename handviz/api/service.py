@@ -26,6 +26,7 @@ from fastapi.openapi.utils import get_openapi
 from fastapi.responses import HTMLResponse
 from pydantic import BaseModel, ValidationError
 from pydantic_core import to_json
+from starlette.background import BackgroundTask
 from starlette.responses import Response
 from starlette.staticfiles import StaticFiles
 
@@ -306,9 +307,15 @@ def create_app(
         body = await read_json_bytes(request, schemas.FKBatchRequest)
         binary = _wants_binary(request.headers.get("accept", ""))
         # tens of ms for a large batch: in the thread pool, so other requests go on meanwhile
-        answer, headers = await run_in_threadpool(_batch_answer, models, body, max_batch, binary)
+        garbage: list = []
+        answer, headers = await run_in_threadpool(
+            _batch_answer, models, body, max_batch, binary, garbage
+        )
         media = "application/octet-stream" if binary else "application/json"
-        return Response(answer, media_type=media, headers=headers)
+        # freeing the batch's 800,000 Python objects takes ~20 ms: after the answer is sent
+        return Response(
+            answer, media_type=media, headers=headers, background=BackgroundTask(garbage.clear)
+        )
 
     @app.post(
         "/mesh",
@@ -346,10 +353,13 @@ def _wants_binary(accept: str) -> bool:
 
 
 def _batch_answer(
-    models: _Models, body: bytes, max_batch: int, binary: bool = False
+    models: _Models, body: bytes, max_batch: int, binary: bool = False, garbage: list | None = None
 ) -> tuple[bytes, dict[str, str]]:
+    """The answer's bytes and headers; the large intermediate objects go into ``garbage``."""
+    garbage = [] if garbage is None else garbage
     with _gc_paused():
         req = parse_body(body, schemas.FKBatchRequest)
+        garbage.append(req)
         if len(req.thetas) > max_batch:
             raise ApiError(
                 413,
@@ -370,6 +380,7 @@ def _batch_answer(
             "joints": joints.tolist(),
             "clamped": clamped,
         }
+        garbage.append(answer)
         return to_json(answer), {}
 
 

@@ -60,12 +60,15 @@ def test_form_computes_the_joints(page, live_server, model):
 def test_form_shows_the_services_error_and_clamps(page, live_server):
     page.goto(live_server.url + "/")
     page.wait_for_selector("#p-pip_I")
+    page.click("#submit")
+    page.wait_for_selector("#joints tbody tr")
     page.click("[data-preset=bad]")
     page.click("#submit")
     page.wait_for_selector("#error:not([hidden])")
     assert "HTTP 422" in page.text_content("#status")
     text = page.text_content("#error")
     assert "pip_I" in text and "200" in text and "[0, 120]" in text
+    assert page.is_hidden("#result")  # the joints of the previous pose are not left standing
     page.check("#clamp")
     page.click("#submit")
     page.wait_for_function("document.querySelector('#status').textContent.includes('clamped')")

@@ -165,6 +165,7 @@ async function submit(event) {
     const answer = await response.json();
     const ms = (performance.now() - t0).toFixed(1);
     if (!response.ok) {
+      document.getElementById("result").hidden = true; // no stale joints beside an error
       status.textContent = `HTTP ${response.status}: the service refused the pose`;
       error.textContent = `${answer.detail}\n\n${JSON.stringify(answer, null, 2)}`;
       error.hidden = false;
