@@ -119,3 +119,17 @@ def test_many_async_clients_mixing_endpoints(live_server, model):
             np.testing.assert_allclose(got, expected[i], rtol=0, atol=1e-9)
         else:
             np.testing.assert_allclose(r.json()["joints"], expected[i : i + 40], atol=1e-9)
+
+
+def test_an_app_that_fails_to_start_is_an_error_not_a_hang():
+    from contextlib import asynccontextmanager
+
+    from fastapi import FastAPI
+
+    @asynccontextmanager
+    async def broken(app):
+        raise RuntimeError("no model file")
+        yield
+
+    with pytest.raises(RuntimeError, match="failed"):
+        start_in_thread(FastAPI(lifespan=broken), port=0)
