@@ -314,8 +314,8 @@ def main() -> None:
     print(f"  {'p50 latency':32s} {load['p50_ms']:10.2f} ms")
     line("  p99 latency", load["p99_ms"], "ms", "< 100 ms", load["p99_ms"] / GOAL_P99_MS,
          load["p99_ms"] < GOAL_P99_MS)  # fmt: skip
-    line("  errors", load["errors"], "", "0", 0.0 if load["errors"] == 0 else float("inf"),
-         load["errors"] == 0)  # fmt: skip
+    verdict = "met" if load["errors"] == 0 else "NOT MET"
+    print(f"  {'errors':32s} {load['errors']:10d}        goal 0{'':11s} {'':12s}{verdict}")
     print()
     p50, p99 = float(np.percentile(single, 50)), float(np.percentile(single, 99))
     print(f"/fk on one connection, {len(single)} sequential requests (raw keep-alive socket):")
