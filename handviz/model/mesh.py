@@ -9,7 +9,8 @@ import trimesh
 
 from handviz.model.geometry import SEGMENT_NAMES, Primitive
 
-MESH_FORMATS = {"glb": "model/gltf-binary", "obj": "text/plain", "ply": "application/octet-stream"}
+# media types: GLB and OBJ are registered with IANA; PLY has none, so it travels as bytes
+MESH_FORMATS = {"glb": "model/gltf-binary", "obj": "model/obj", "ply": "application/octet-stream"}
 
 # Part colours (RGBA): palm, thumb, index, middle, ring, little.
 _COLOURS = {
