@@ -19,6 +19,7 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+import orjson
 from fastapi import FastAPI, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.openapi.docs import get_swagger_ui_html
@@ -377,11 +378,10 @@ def _batch_answer(
         answer = {
             "count": len(arr),
             "joint_names": list(JOINT_NAMES),
-            "joints": joints.tolist(),
+            "joints": joints,  # orjson writes the array itself: no 600,000 Python floats
             "clamped": clamped,
         }
-        garbage.append(answer)
-        return to_json(answer), {}
+        return orjson.dumps(answer, option=orjson.OPT_SERIALIZE_NUMPY), {}
 
 
 def _mesh_bytes(hand: HandModel, theta: np.ndarray, file_type: str) -> bytes:
