@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +12,20 @@ from handviz import HandModel
 from handviz.model.parameters import LOWER, UPPER
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared"
+
+
+def _find_shared() -> Path:
+    """The workspace's shared/ folder: $HANDVIZ_SHARED, else the nearest `shared` beside an
+    ancestor of the repository (CI clones next to it; worktrees sit a level deeper)."""
+    if os.environ.get("HANDVIZ_SHARED"):
+        return Path(os.environ["HANDVIZ_SHARED"])
+    for parent in REPO.parents:
+        if (parent / "shared" / "data").is_dir():
+            return parent / "shared"
+    return REPO.parent / "shared"
+
+
+SHARED = _find_shared()
 SR305 = SHARED / "data" / "realsense-sr305-hand"
 
 
