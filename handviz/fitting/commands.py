@@ -27,7 +27,9 @@ def register(subparsers) -> None:
         "file (JSON) per recording. Where a recording has ground truth, print the mean joint "
         "error (all joints, and fingertips alone).",
     )
-    p.add_argument("recordings", nargs="+", metavar="RECORDING", help="recording file or folder")
+    p.add_argument(
+        "recordings", nargs="+", metavar="RECORDING_OR_FOLDER", help="recording file or folder"
+    )
     p.add_argument(
         "--out",
         metavar="PATH",
@@ -51,6 +53,9 @@ def register(subparsers) -> None:
     )
     p.add_argument("--max-frames", type=int, default=None, metavar="N", help="fit the first N")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    from handviz.cluster.cli import add_options  # --engine, --resume, --chunk-frames, ...
+
+    add_options(p)
     p.set_defaults(func=run)
 
 
@@ -97,7 +102,9 @@ def _report(path: str, out: Path, summary: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    recordings = list(args.recordings)
+    from handviz.cluster import cli as engines
+
+    recordings = engines.expand_recordings(list(args.recordings))  # a folder: its recordings
     for rec in recordings:
         if not Path(rec).exists():
             raise ValueError(f"recording {rec} does not exist")
@@ -112,6 +119,8 @@ def run(args: argparse.Namespace) -> int:
         "settings": FitSettings(),
         "max_frames": args.max_frames,
     }
+    if engines.wants_engine(args):
+        return engines.run_engine(args, recordings, outs, options)
     jobs = args.jobs or min(len(recordings), os.cpu_count() or 1)
     bars = [
         tqdm(total=None, desc=Path(r).name, position=i, unit="frame", disable=args.quiet)

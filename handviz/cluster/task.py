@@ -1,0 +1,108 @@
+"""The one task function every engine runs: fit frames [start, stop) of a recording.
+
+The first frame of the range is searched globally (the tracker has no previous pose), the rest
+are tracked. The per-frame results are :class:`FrameFit` (a :class:`FitResult` or the error of a
+frame without a hand), collected in a :class:`ChunkResult`; the driver stitches them.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from handviz.fitting.frame import fit_frame
+from handviz.fitting.recording import FINGERTIPS, SegmentedDepth, _ground_truth
+from handviz.fitting.results import FitError, FitResult
+from handviz.fitting.settings import FitSettings
+from handviz.fitting.tracker import Tracker
+from handviz.model import HandModel
+
+
+@dataclass(frozen=True)
+class FrameFit:
+    """One frame's outcome: ``fit`` or ``error`` (no hand); joint errors where truth is known."""
+
+    index: int
+    fit: FitResult | None = None
+    error: str | None = None
+    joint_error_mm: np.ndarray | None = None  # (20,) against the recording's ground truth
+
+    def entry(self) -> dict:
+        """The frame's object in the fit file, as :func:`fit_recording` writes it."""
+        if self.fit is None:
+            return {"index": self.index, "error": self.error, "converged": False}
+        out = self.fit.to_json(self.index)
+        if self.joint_error_mm is not None:
+            err = self.joint_error_mm
+            out["joint_error_mm"] = {
+                "mean": round(float(err.mean()), 3),
+                "fingertips": round(float(err[FINGERTIPS].mean()), 3),
+            }
+        return out
+
+
+@dataclass(frozen=True)
+class ChunkResult:
+    """The frames of one chunk, in order, and the time the task spent fitting them."""
+
+    path: str
+    start: int
+    stop: int
+    frames: list[FrameFit] = field(default_factory=list)
+    fit_seconds: float = 0.0
+
+
+def open_frames(path: str | Path):
+    """The recording at ``path`` (RecordingError names the file if it cannot be read)."""
+    from handviz.depth.recordings import open_recording
+
+    return open_recording(path)
+
+
+def fit_chunk(
+    path: str | Path,
+    start: int,
+    stop: int,
+    *,
+    track: bool = True,
+    settings: FitSettings | None = None,
+    calibrate: bool = False,
+    progress: Callable[[int], None] | None = None,
+) -> ChunkResult:
+    """Fit frames ``start <= i < stop`` of the recording; ``progress(done)`` after each frame."""
+    from handviz.depth.segmentation import segment_hand
+
+    if not 0 <= start < stop:
+        raise ValueError(f"chunk [{start}, {stop}) of {path} is empty or negative")
+    started = time.perf_counter()
+    settings = settings or FitSettings()
+    model = HandModel()
+    recording = open_frames(path)
+    if stop > len(recording):
+        raise ValueError(f"{path}: chunk [{start}, {stop}) beyond its {len(recording)} frames")
+    tracker = Tracker(model, settings, calibrate=calibrate) if track else None
+    frames: list[FrameFit] = []
+    for index in range(start, stop):
+        frame = recording[index]
+        try:
+            segment = segment_hand(frame)
+            depth = SegmentedDepth(segment.depth, segment.mask, frame.intrinsics)
+            if tracker is not None:
+                result = tracker.update(segment.points, depth)
+            else:
+                result = fit_frame(segment.points, model, depth=depth, settings=settings)
+        except FitError as exc:
+            frames.append(FrameFit(index, error=str(exc)))
+        else:
+            truth = _ground_truth(recording, frame, index)
+            err = None
+            if truth is not None:
+                err = np.linalg.norm(result.joints - model.forward_batch(truth[None])[0], axis=1)
+            frames.append(FrameFit(index, fit=result, joint_error_mm=err))
+        if progress is not None:
+            progress(index - start + 1)
+    return ChunkResult(str(path), start, stop, frames, time.perf_counter() - started)
