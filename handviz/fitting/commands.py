@@ -112,7 +112,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
     if args.max_frames is not None and args.max_frames < 1:
         raise ValueError(f"--max-frames must be at least 1, got {args.max_frames}")
-    outs = output_paths(recordings, args.out)
+    folder_given = recordings != list(args.recordings)  # then --out is a folder
+    outs = output_paths(recordings, args.out + os.sep if args.out and folder_given else args.out)
     options = {
         "track": not args.no_track,
         "calibrate": args.calibrate,
