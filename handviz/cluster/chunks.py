@@ -5,6 +5,10 @@ fit there, then tracking), so that tracking has settled by the first frame it ow
 keeps each frame's fit from the chunk that owns it and drops the warm-up copies, except where
 the two disagree (mean joint distance over ``agree_mm``): there the better fit wins (lower mean
 residual; a fit beats a frame without one).
+
+A chunk whose warm-up ends on a different pose than the previous chunk's, and not a better one
+(:func:`needs_repair`), started from a wrong global fit; the driver fits it again, tracking on
+from the previous chunk's last pose.
 """
 
 from __future__ import annotations
@@ -49,10 +53,18 @@ def plan_chunks(n_frames: int, chunk_frames: int | None, overlap: int = 0) -> li
     return [Chunk(max(0, c - overlap), c, min(c + size, n_frames)) for c in cores]
 
 
-def _disagree(a: FrameFit, b: FrameFit, agree_mm: float) -> bool:
+def disagree(a: FrameFit, b: FrameFit, agree_mm: float) -> bool:
     if a.fit is None or b.fit is None:
         return (a.fit is None) != (b.fit is None)
     return float(np.linalg.norm(a.fit.joints - b.fit.joints, axis=1).mean()) > agree_mm
+
+
+def needs_repair(owner: FrameFit, warmup: FrameFit, agree_mm: float = AGREE_MM) -> bool:
+    """True if a chunk's warm-up ends away from the previous chunk's fit of the same frame and
+    not better than it: its global fit found another pose, which tracking would carry on."""
+    if owner.fit is None or not disagree(owner, warmup, agree_mm):
+        return False
+    return warmup.fit is None or warmup.fit.residual_mean_mm >= owner.fit.residual_mean_mm
 
 
 def _better(owner: FrameFit, other: FrameFit) -> FrameFit:
@@ -79,7 +91,7 @@ def stitch(
             warm = {f.index: f for f in nxt_result.frames[: nxt.warmup]}
             for i, own in enumerate(owned):
                 other = warm.get(own.index)
-                if other is not None and _disagree(own, other, agree_mm):
+                if other is not None and disagree(own, other, agree_mm):
                     best = _better(own, other)
                     replaced += best is other
                     owned[i] = best

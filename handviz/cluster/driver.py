@@ -13,7 +13,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from handviz.cluster.chunks import Chunk, plan_chunks, stitch
+from handviz.cluster.chunks import Chunk, needs_repair, plan_chunks, stitch
 from handviz.cluster.task import ChunkResult, open_frames
 from handviz.fitting.recording import FILE_VERSION, _summary, write_fit_file
 from handviz.fitting.settings import FitSettings
@@ -80,7 +80,9 @@ class RunReport:
     outcomes: list[Outcome]
     frames_fitted: int = 0  # frames owned by the chunks that came back (overlap not counted)
     tasks: int = 0  # tasks submitted, resubmissions included
+    repairs: int = 0  # chunks fitted again from the previous chunk's pose (see chunks.py)
     task_fit_seconds: float = 0.0  # the time tasks spent fitting, summed over tasks
+    task_cpu_seconds: float = 0.0  # the CPU time the tasks' processes had meanwhile
     wall_seconds: float = 0.0
     chunk_results: list[ChunkResult] = field(default_factory=list)
 
@@ -127,6 +129,7 @@ class _Run:
         self.results: dict[int, list[ChunkResult | None]] = {}
         self.handles: dict = {}  # engine handle -> (recording, chunk)
         self.attempts: dict[tuple[int, int], int] = {}
+        self.initial: dict[tuple[int, int], object] = {}  # pose a repaired chunk tracks on from
         self.done_in_chunk: dict[tuple[int, int], int] = {}
         self.report = RunReport([])
 
@@ -157,8 +160,29 @@ class _Run:
         self.done_in_chunk[r, k] = 0  # a re-run chunk starts again from 0
         self.report.tasks += 1
         recording = self.report.outcomes[r].recording
-        handle = self.engine.submit(f"{r}-{k}", recording, chunk.start, chunk.stop, self.options)
+        options = self.options
+        if (r, k) in self.initial:
+            options = {**options, "initial": self.initial[r, k]}
+        handle = self.engine.submit(f"{r}-{k}", recording, chunk.start, chunk.stop, options)
         self.handles[handle] = (r, k)
+
+    def review(self, r: int) -> None:
+        """Write the recording's file, unless a chunk started wrong: then fit it again first."""
+        chunks, results = self.plans[r], self.results[r]
+        for k in range(1, len(chunks)):
+            if chunks[k].warmup == 0:
+                continue
+            owner, warmup = results[k - 1].frames[-1], results[k].frames[chunks[k].warmup - 1]
+            if needs_repair(owner, warmup):
+                core = chunks[k].core_start
+                chunks[k] = Chunk(core, core, chunks[k].stop)
+                results[k] = None
+                self.initial[r, k] = owner.fit.theta
+                self.attempts[r, k] = 0
+                self.report.repairs += 1
+                self.submit(r, k)
+                return
+        self.write(r)
 
     def frames_done(self) -> int:
         n = 0
@@ -211,9 +235,10 @@ class _Run:
         self.done_in_chunk[r, k] = chunk.stop - chunk.start
         self.results[r][k] = result
         self.report.task_fit_seconds += result.fit_seconds
+        self.report.task_cpu_seconds += result.cpu_seconds
         self.report.chunk_results.append(result)
         if all(x is not None for x in self.results[r]):
-            self.write(r)
+            self.review(r)
 
     def fail(self, r: int, error: str) -> None:
         for other, (r2, _) in list(self.handles.items()):

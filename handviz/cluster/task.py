@@ -54,6 +54,8 @@ class ChunkResult:
     stop: int
     frames: list[FrameFit] = field(default_factory=list)
     fit_seconds: float = 0.0
+    #: CPU time of the task's process meanwhile: fit_seconds much larger means a shared core
+    cpu_seconds: float = 0.0
 
 
 def open_frames(path: str | Path):
@@ -72,19 +74,25 @@ def fit_chunk(
     settings: FitSettings | None = None,
     calibrate: bool = False,
     progress: Callable[[int], None] | None = None,
+    initial: np.ndarray | None = None,
 ) -> ChunkResult:
-    """Fit frames ``start <= i < stop`` of the recording; ``progress(done)`` after each frame."""
+    """Fit frames ``start <= i < stop`` of the recording; ``progress(done)`` after each frame.
+
+    ``initial``: the pose of frame ``start - 1`` to track on from (no global fit first).
+    """
     from handviz.depth.segmentation import segment_hand
 
     if not 0 <= start < stop:
         raise ValueError(f"chunk [{start}, {stop}) of {path} is empty or negative")
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), time.process_time()
     settings = settings or FitSettings()
     model = HandModel()
     recording = open_frames(path)
     if stop > len(recording):
         raise ValueError(f"{path}: chunk [{start}, {stop}) beyond its {len(recording)} frames")
     tracker = Tracker(model, settings, calibrate=calibrate) if track else None
+    if tracker is not None and initial is not None:
+        tracker._history = [np.asarray(initial, dtype=float)]  # as if it had fitted start - 1
     frames: list[FrameFit] = []
     for index in range(start, stop):
         frame = recording[index]
@@ -105,4 +113,5 @@ def fit_chunk(
             frames.append(FrameFit(index, fit=result, joint_error_mm=err))
         if progress is not None:
             progress(index - start + 1)
-    return ChunkResult(str(path), start, stop, frames, time.perf_counter() - started)
+    wall, cpu = time.perf_counter() - started, time.process_time() - cpu_started
+    return ChunkResult(str(path), start, stop, frames, wall, cpu)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handviz.cluster.chunks import plan_chunks, stitch
+from handviz.cluster.chunks import needs_repair, plan_chunks, stitch
 from handviz.cluster.task import ChunkResult, FrameFit
 from handviz.fitting.results import FitResult
 
@@ -70,3 +70,12 @@ def test_stitch_refuses_a_chunk_with_missing_frames():
     second = ChunkResult("rec", 2, 6, first.frames[:1])
     with pytest.raises(ValueError, match="incomplete"):
         stitch(chunks, [first, second])
+
+
+def test_a_warmup_that_ends_on_another_pose_and_no_better_fit_needs_a_repair():
+    owner = FrameFit(4, _fit(0.0, 2.0))
+    assert not needs_repair(owner, FrameFit(4, _fit(1.0, 2.5)))  # agrees
+    assert needs_repair(owner, FrameFit(4, _fit(30.0, 2.5)))  # elsewhere, explains no better
+    assert needs_repair(owner, FrameFit(4, error="no hand"))
+    assert not needs_repair(owner, FrameFit(4, _fit(30.0, 1.0)))  # elsewhere and better
+    assert not needs_repair(FrameFit(4, error="no hand"), FrameFit(4, _fit(0.0, 1.0)))

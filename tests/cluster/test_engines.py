@@ -31,8 +31,7 @@ def test_dask_results_equal_the_local_engines(recordings, local_reference, dask_
         assert comparable(out) == local_reference[rec.stem]
     # the bar was fed from the workers while they fitted, up to every frame
     assert seen[-1] == 2 * FRAMES
-    assert len(set(seen)) > 2
-    assert seen == sorted(seen)
+    assert len(set(seen)) > 2  # (it may step back when a chunk is fitted again)
 
 
 def test_a_killed_worker_loses_no_frame(recordings, local_reference, dask_cluster, tmp_path):
@@ -58,7 +57,7 @@ def test_a_killed_worker_loses_no_frame(recordings, local_reference, dask_cluste
         engine.close()
     assert killed and killed[0] not in after  # a worker died mid-run (the nanny made a new one)
     assert [o.status for o in report.outcomes] == ["fitted", "fitted"]
-    assert report.tasks == 4  # the scheduler, not the driver, ran the lost task again
+    assert report.tasks == 4 + report.repairs  # the scheduler, not the driver, re-ran it
     for rec, out in zip(recordings, outs, strict=True):
         frames = comparable(out)
         assert [f["index"] for f in frames] == list(range(FRAMES))  # none lost, none twice
@@ -150,3 +149,23 @@ def test_engine_choices_say_what_to_use():
         make_engine("local", address="tcp://127.0.0.1:1")
     with pytest.raises(ValueError, match="--workers must be at least 1"):
         make_engine("local", workers=0)
+
+
+def test_chunked_fitting_is_about_as_accurate_as_tracking_straight_through(
+    recordings, local_reference, tmp_path
+):
+    outs = outs_for(tmp_path, recordings)
+    engine = LocalEngine(workers=2)
+    try:
+        fit_recordings(recordings, outs, engine, settings=LIGHT, chunk_frames=0)
+    finally:
+        engine.close()
+    for rec, out in zip(recordings, outs, strict=True):
+        straight = [f["joint_error_mm"]["mean"] for f in comparable(out)]
+        chunked = [f["joint_error_mm"]["mean"] for f in local_reference[rec.stem]]
+        print(
+            f"{rec.stem}: chunked {sum(chunked) / FRAMES:.2f} mm, straight "
+            f"{sum(straight) / FRAMES:.2f} mm mean joint error"
+        )
+        # a loose bound: chunks restart with a global fit, which may land a little elsewhere
+        assert abs(sum(chunked) - sum(straight)) / FRAMES < 3.0

@@ -1,0 +1,171 @@
+"""Batch fitting throughput: 1 and 2 workers, local process pool and Dask, engine overhead.
+
+Goals (issue 7): 2 workers at least 1.8x one worker's frames per second on this 2-core machine;
+engine overhead under 5% of the fitting time. Also: how much a recording fitted in chunks
+(each starting with a global fit, stitched over the overlap) differs from one tracked straight
+through, against the synthetic ground truth; and the per-frame costs the README's estimate for
+a cluster of N machines uses.
+
+The recordings are synthetic Kinect frames (handviz.depth.synthetic) fitted with the default
+settings. Workers are warmed up (imports, first task) before timing. The load average is printed
+beside the figures: on a shared machine, other processes take cores from the workers.
+
+Run: python benchmarks/scale.py [--recordings 4] [--frames 24] [--engines local,dask]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from handviz.cluster.driver import fit_recordings  # noqa: E402
+from handviz.cluster.engines import make_engine  # noqa: E402
+from handviz.depth.recordings import save_recording  # noqa: E402
+from handviz.depth.synthetic import synthesize  # noqa: E402
+from handviz.fitting.settings import FitSettings  # noqa: E402
+
+MOTIONS = ("open_to_fist", "pinch", "pointing", "wrist_rotation")
+NYU_FRAMES = 80_000
+
+
+def load() -> str:
+    return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def make_recordings(folder: Path, count: int, frames: int) -> list[Path]:
+    paths = []
+    for i in range(count):
+        rec = synthesize(MOTIONS[i % len(MOTIONS)], frames, seed=i)
+        path = folder / f"rec{i}.npz"
+        save_recording(path, rec["depth"], rec["intrinsics"], rec["timestamps"], rec["theta"])
+        paths.append(path)
+    return paths
+
+
+def warm_up(engine, path: Path) -> None:
+    """One one-frame task a worker: imports and first-call costs out of the timed run."""
+    options = {"track": True, "settings": FitSettings(), "calibrate": False}
+    handles = [engine.submit(f"0-{k}", str(path), 0, 1, options) for k in range(engine.workers)]
+    pending = set(handles)
+    while pending:
+        pending -= set(engine.wait(list(pending), timeout=1.0))
+    for h in handles:
+        engine.result(h)
+    engine.progress()
+
+
+def timed_run(name: str, workers: int, recordings: list[Path], out: Path, **chunking) -> dict:
+    engine = make_engine(name, workers)
+    try:
+        warm_up(engine, recordings[0])
+        outs = [out / f"{name}-{workers}-{p.stem}.fits.json" for p in recordings]
+        report = fit_recordings(recordings, outs, engine, **chunking)
+    finally:
+        engine.close()
+    assert not report.failed, [o.error for o in report.failed]
+    fit = report.task_fit_seconds
+    overhead = (report.wall_seconds * workers - fit) / report.tasks
+    return {
+        "fps": report.frames_fitted / report.wall_seconds,
+        "wall": report.wall_seconds,
+        "tasks": report.tasks,
+        "fit_per_task": fit / report.tasks,
+        "overhead_per_task": overhead,
+        "overhead_share": overhead / (fit / report.tasks),
+        "cpu_share": report.task_cpu_seconds / fit,
+        "outs": outs,
+        "frames": report.frames_fitted,
+    }
+
+
+def frame_costs(outs: list[Path]) -> tuple[float, float]:
+    """Median time of a chunk's first (global) frame and of a tracked frame, in seconds."""
+    import json
+
+    first, tracked = [], []
+    for out in outs:
+        frames = json.loads(out.read_text())["frames"]
+        first.append(frames[0]["time_ms"] / 1000)
+        tracked += [f["time_ms"] / 1000 for f in frames[1:] if "time_ms" in f]
+    return float(np.median(first)), float(np.median(tracked))
+
+
+def joint_errors(out: Path) -> np.ndarray:
+    import json
+
+    frames = json.loads(out.read_text())["frames"]
+    return np.array([f["joint_error_mm"]["mean"] for f in frames if "joint_error_mm" in f])
+
+
+def joints(out: Path) -> np.ndarray:
+    import json
+
+    frames = json.loads(out.read_text())["frames"]
+    return np.array([list(f["joints"].values()) for f in frames])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--recordings", type=int, default=4)
+    ap.add_argument("--frames", type=int, default=24, help="frames a recording")
+    ap.add_argument("--engines", default="local,dask")
+    ap.add_argument("--chunk-test-frames", type=int, default=40)
+    args = ap.parse_args()
+    print(f"machine: {os.cpu_count()} CPUs, {load()}; shared with other work, figures are noisy")
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        recordings = make_recordings(tmp, args.recordings, args.frames)
+        print(f"{args.recordings} recordings x {args.frames} frames, whole recordings as tasks")
+        costs = None
+        for name in args.engines.split(","):
+            runs = {}
+            for workers in (1, 2):
+                r = runs[workers] = timed_run(name, workers, recordings, tmp)
+                print(
+                    f"  {name:5s} {workers} worker{'s' if workers > 1 else ' '}: "
+                    f"{r['fps']:6.2f} frames/s ({r['frames']} frames in {r['wall']:.1f} s); "
+                    f"overhead {r['overhead_per_task'] * 1000:7.1f} ms a task = "
+                    f"{r['overhead_share']:5.1%} of {r['fit_per_task']:.2f} s fitting "
+                    f"(goal < 5%); a worker had {r['cpu_share']:.0%} of a core   [{load()}]"
+                )
+                costs = costs or frame_costs(r["outs"])
+            speedup = runs[2]["fps"] / runs[1]["fps"]
+            print(f"  {name:5s} speedup 2 vs 1 workers: {speedup:.2f}x (goal >= 1.8x)")
+
+        # chunked vs straight on one longer recording with ground truth
+        n = args.chunk_test_frames
+        rec = make_recordings(tmp / "", 1, n)[0].rename(tmp / "long.npz")
+        straight = timed_run("local", 2, [rec], tmp / "straight", chunk_frames=0)
+        chunked = timed_run("local", 2, [rec], tmp / "chunked", chunk_frames=10, overlap=4)
+        e_straight, e_chunked = joint_errors(straight["outs"][0]), joint_errors(chunked["outs"][0])
+        gap = np.linalg.norm(joints(straight["outs"][0]) - joints(chunked["outs"][0]), axis=2)
+        print(
+            f"chunked (10 frames, overlap 4) vs straight, {n} frames: mean joint error "
+            f"{e_chunked.mean():.2f} vs {e_straight.mean():.2f} mm (difference "
+            f"{e_chunked.mean() - e_straight.mean():+.2f} mm); the two fits' joints differ by "
+            f"{gap.mean():.2f} mm on average, {gap.max():.2f} mm at most   [{load()}]"
+        )
+
+    t_global, t_track = costs
+    print(f"per-frame costs (1 worker): global fit {t_global:.2f} s, tracked frame {t_track:.3f} s")
+    for k in (300, 1000):
+        per_frame = t_track + (t_global + 4 * t_track) / k
+        core_hours = NYU_FRAMES * per_frame / 3600
+        print(
+            f"  NYU {NYU_FRAMES} frames, chunks of {k} (overlap 4): {per_frame * 1000:.0f} ms a "
+            f"frame, {core_hours:.2f} core-hours; on N machines of c cores at the measured "
+            f"efficiency: {core_hours * 60:.0f} / (N * c * efficiency) minutes"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
