@@ -18,6 +18,7 @@ from concurrent.futures.process import BrokenProcessPool
 from handviz.cluster.task import ChunkResult, fit_chunk
 
 PROGRESS_TOPIC = "handviz-fit-progress"
+WORKER_WAIT_S = 60
 ENGINES = ("local", "dask", "ray")
 # one BLAS thread a worker: the workers are the parallelism (Dask's nanny does the same)
 _SINGLE_THREADED = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
@@ -146,6 +147,15 @@ class DaskEngine:
         except OSError as exc:
             self.close()
             raise EngineError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+        from distributed.exceptions import WorkerStartTimeoutError
+
+        try:
+            self.client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+        except (TimeoutError, WorkerStartTimeoutError):
+            self.close()
+            raise EngineError(
+                f"no Dask worker joined the scheduler at {address} within {WORKER_WAIT_S} s"
+            ) from None
         self.workers = max(1, sum(self.client.nthreads().values()))
         self._progress: queue_module.SimpleQueue = queue_module.SimpleQueue()
         self.client.subscribe_topic(PROGRESS_TOPIC, lambda event: self._progress.put(event[1]))
@@ -180,7 +190,10 @@ class DaskEngine:
     def close(self) -> None:
         client = getattr(self, "client", None)
         if client is not None:
-            client.unsubscribe_topic(PROGRESS_TOPIC)
+            try:
+                client.unsubscribe_topic(PROGRESS_TOPIC)
+            except ValueError:
+                pass  # closed before it subscribed
             client.close()
         if self._cluster is not None:
             self._cluster.close()

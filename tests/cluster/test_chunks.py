@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from handviz.cluster.chunks import needs_repair, plan_chunks, stitch
+from handviz.cluster.driver import expand_recordings
 from handviz.cluster.task import ChunkResult, FrameFit
 from handviz.fitting.results import FitResult
 
@@ -79,3 +80,18 @@ def test_a_warmup_that_ends_on_another_pose_and_no_better_fit_needs_a_repair():
     assert needs_repair(owner, FrameFit(4, error="no hand"))
     assert not needs_repair(owner, FrameFit(4, _fit(30.0, 1.0)))  # elsewhere and better
     assert not needs_repair(FrameFit(4, error="no hand"), FrameFit(4, _fit(0.0, 1.0)))
+
+
+def test_a_folder_expands_to_its_recordings_but_a_folder_of_frames_is_one(tmp_path):
+    (tmp_path / "b.npz").write_bytes(b"")
+    (tmp_path / "a.npz").write_bytes(b"")
+    (tmp_path / "notes.txt").write_text("not a recording")
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    (frames / "1.png").write_bytes(b"")
+    (tmp_path / "empty").mkdir()
+    expected = [str(tmp_path / n) for n in ("a.npz", "b.npz", "frames")]
+    assert expand_recordings([str(tmp_path)]) == expected
+    assert expand_recordings([str(frames), "missing.npz"]) == [str(frames), "missing.npz"]
+    with pytest.raises(ValueError, match="holds no recordings"):
+        expand_recordings([str(tmp_path / "empty")])

@@ -169,3 +169,15 @@ def test_chunked_fitting_is_about_as_accurate_as_tracking_straight_through(
         )
         # a loose bound: chunks restart with a global fit, which may land a little elsewhere
         assert abs(sum(chunked) - sum(straight)) / FRAMES < 3.0
+
+
+def test_a_scheduler_without_workers_is_a_clear_error(monkeypatch):
+    distributed = pytest.importorskip("distributed")
+    from handviz.cluster import engines
+
+    monkeypatch.setattr(engines, "WORKER_WAIT_S", 1)
+    with distributed.LocalCluster(
+        n_workers=0, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as empty:
+        with pytest.raises(EngineError, match="no Dask worker joined"):
+            DaskEngine(address=empty.scheduler_address)
