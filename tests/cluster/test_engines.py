@@ -177,7 +177,7 @@ def test_a_scheduler_without_workers_is_a_clear_error(monkeypatch):
 
     monkeypatch.setattr(engines, "WORKER_WAIT_S", 1)
     with distributed.LocalCluster(
-        n_workers=0, processes=True, host="127.0.0.1", dashboard_address=None
+        n_workers=0, processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0"
     ) as empty:
         with pytest.raises(EngineError, match="no Dask worker joined"):
             DaskEngine(address=empty.scheduler_address)
