@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from handviz.cluster.chunks import Chunk, needs_repair, plan_chunks, stitch
@@ -84,7 +84,6 @@ class RunReport:
     task_fit_seconds: float = 0.0  # the time tasks spent fitting, summed over tasks
     task_cpu_seconds: float = 0.0  # the CPU time the tasks' processes had meanwhile
     wall_seconds: float = 0.0
-    chunk_results: list[ChunkResult] = field(default_factory=list)
 
     @property
     def failed(self) -> list[Outcome]:
@@ -151,7 +150,8 @@ class _Run:
             if resume and is_complete(outcome.out, n):
                 self.finish(outcome, "skipped")
                 continue
-            self.plans[r] = plan_chunks(n, chunk_frames, overlap)
+            # without tracking the frames are independent: no warm-up needed
+            self.plans[r] = plan_chunks(n, chunk_frames, overlap if self.options["track"] else 0)
             self.results[r] = [None] * len(self.plans[r])
 
     def submit(self, r: int, k: int) -> None:
@@ -169,7 +169,7 @@ class _Run:
     def review(self, r: int) -> None:
         """Write the recording's file, unless a chunk started wrong: then fit it again first."""
         chunks, results = self.plans[r], self.results[r]
-        for k in range(1, len(chunks)):
+        for k in range(1, len(chunks) if self.options["track"] else 0):
             if chunks[k].warmup == 0:
                 continue
             owner, warmup = results[k - 1].frames[-1], results[k].frames[chunks[k].warmup - 1]
@@ -192,8 +192,7 @@ class _Run:
         return n
 
     def execute(self, on_progress) -> None:
-        rec_started = time.perf_counter()
-        self.rec_started = rec_started
+        self.rec_started = time.perf_counter()  # the summary's wall_time_s counts from here
         for r, chunks in self.plans.items():
             for k in range(len(chunks)):
                 self.submit(r, k)
@@ -236,7 +235,6 @@ class _Run:
         self.results[r][k] = result
         self.report.task_fit_seconds += result.fit_seconds
         self.report.task_cpu_seconds += result.cpu_seconds
-        self.report.chunk_results.append(result)
         if all(x is not None for x in self.results[r]):
             self.review(r)
 
