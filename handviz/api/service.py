@@ -19,6 +19,7 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+import orjson
 from fastapi import FastAPI, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.openapi.docs import get_swagger_ui_html
@@ -26,6 +27,7 @@ from fastapi.openapi.utils import get_openapi
 from fastapi.responses import HTMLResponse
 from pydantic import BaseModel, ValidationError
 from pydantic_core import to_json
+from starlette.background import BackgroundTask
 from starlette.responses import Response
 from starlette.staticfiles import StaticFiles
 
@@ -306,9 +308,15 @@ def create_app(
         body = await read_json_bytes(request, schemas.FKBatchRequest)
         binary = _wants_binary(request.headers.get("accept", ""))
         # tens of ms for a large batch: in the thread pool, so other requests go on meanwhile
-        answer, headers = await run_in_threadpool(_batch_answer, models, body, max_batch, binary)
+        garbage: list = []
+        answer, headers = await run_in_threadpool(
+            _batch_answer, models, body, max_batch, binary, garbage
+        )
         media = "application/octet-stream" if binary else "application/json"
-        return Response(answer, media_type=media, headers=headers)
+        # freeing the batch's 800,000 Python objects takes ~20 ms: after the answer is sent
+        return Response(
+            answer, media_type=media, headers=headers, background=BackgroundTask(garbage.clear)
+        )
 
     @app.post(
         "/mesh",
@@ -346,10 +354,13 @@ def _wants_binary(accept: str) -> bool:
 
 
 def _batch_answer(
-    models: _Models, body: bytes, max_batch: int, binary: bool = False
+    models: _Models, body: bytes, max_batch: int, binary: bool = False, garbage: list | None = None
 ) -> tuple[bytes, dict[str, str]]:
+    """The answer's bytes and headers; the large intermediate objects go into ``garbage``."""
+    garbage = [] if garbage is None else garbage
     with _gc_paused():
         req = parse_body(body, schemas.FKBatchRequest)
+        garbage.append(req)
         if len(req.thetas) > max_batch:
             raise ApiError(
                 413,
@@ -367,10 +378,10 @@ def _batch_answer(
         answer = {
             "count": len(arr),
             "joint_names": list(JOINT_NAMES),
-            "joints": joints.tolist(),
+            "joints": joints,  # orjson writes the array itself: no 600,000 Python floats
             "clamped": clamped,
         }
-        return to_json(answer), {}
+        return orjson.dumps(answer, option=orjson.OPT_SERIALIZE_NUMPY), {}
 
 
 def _mesh_bytes(hand: HandModel, theta: np.ndarray, file_type: str) -> bytes:
