@@ -80,7 +80,7 @@ def fit_chunk(
 
     ``initial``: the pose of frame ``start - 1`` to track on from (no global fit first).
     """
-    from handviz.depth.segmentation import segment_hand
+    from handviz.depth.segmentation import SegmentationError, segment_hand
 
     if not 0 <= start < stop:
         raise ValueError(f"chunk [{start}, {stop}) of {path} is empty or negative")
@@ -103,7 +103,7 @@ def fit_chunk(
                 result = tracker.update(segment.points, depth)
             else:
                 result = fit_frame(segment.points, model, depth=depth, settings=settings)
-        except FitError as exc:
+        except (FitError, SegmentationError) as exc:  # no hand in this frame
             frames.append(FrameFit(index, error=str(exc)))
         else:
             truth = _ground_truth(recording, frame, index)

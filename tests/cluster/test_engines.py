@@ -181,3 +181,28 @@ def test_a_scheduler_without_workers_is_a_clear_error(monkeypatch):
     ) as empty:
         with pytest.raises(EngineError, match="no Dask worker joined"):
             DaskEngine(address=empty.scheduler_address)
+
+
+def test_a_frame_without_a_hand_is_an_error_entry_and_the_rest_is_fitted(tmp_path):
+    import numpy as np
+
+    from handviz.depth.recordings import save_recording
+    from handviz.depth.synthetic import synthesize
+
+    rec = synthesize("pinch", 6, seed=5)
+    rec["depth"][3] = 0  # no valid depth: no hand
+    path = save_recording(
+        tmp_path / "gap.npz", rec["depth"], rec["intrinsics"], rec["timestamps"], rec["theta"]
+    )
+    out = tmp_path / "gap.fits.json"
+    engine = LocalEngine(workers=2)
+    try:
+        report = fit_recordings([path], [out], engine, settings=LIGHT, chunk_frames=3, overlap=1)
+    finally:
+        engine.close()
+    assert report.outcomes[0].status == "fitted"
+    frames = json.loads(out.read_text())["frames"]
+    assert [f["index"] for f in frames] == list(range(6))
+    assert "error" in frames[3] and not frames[3]["converged"]
+    assert all("theta" in frames[i] for i in (0, 1, 2, 4, 5))
+    assert np.isfinite([frames[i]["residual_mm"]["mean"] for i in (0, 5)]).all()
