@@ -206,3 +206,26 @@ def test_a_frame_without_a_hand_is_an_error_entry_and_the_rest_is_fitted(tmp_pat
     assert "error" in frames[3] and not frames[3]["converged"]
     assert all("theta" in frames[i] for i in (0, 1, 2, 4, 5))
     assert np.isfinite([frames[i]["residual_mm"]["mean"] for i in (0, 5)]).all()
+
+
+def test_whole_recordings_on_an_engine_equal_fit_recording(recordings, tmp_path):
+    from handviz.fitting.recording import fit_recording
+
+    try:
+        plain = fit_recording(recordings[0], settings=LIGHT)
+    except ImportError as exc:  # main's fit_recording before the fitting branch lands
+        pytest.skip(f"fit_recording does not run here: {exc}")
+    out = tmp_path / "engine.fits.json"
+    engine = LocalEngine(workers=1)
+    try:
+        fit_recordings(recordings[:1], [out], engine, settings=LIGHT, chunk_frames=0)
+    finally:
+        engine.close()
+    untimed = ("wall_time_s", "time_ms")
+
+    def without_times(content: dict) -> tuple[list, dict]:
+        content = json.loads(json.dumps(content))  # as the file holds it
+        frames = [{k: v for k, v in f.items() if k not in untimed} for f in content["frames"]]
+        return frames, {k: v for k, v in content["summary"].items() if k not in untimed}
+
+    assert without_times(json.loads(out.read_text())) == without_times(plain)
