@@ -67,6 +67,7 @@ def observe(points: np.ndarray, depth: object, settings: FitSettings) -> Observa
         image_evidence(depth),
         max_points=settings.max_points,
         min_points=settings.min_points,
+        frame_points=settings.frame_points,
         cloud_pixel_mm=settings.cloud_pixel_mm,
         seed=settings.seed,
     )
@@ -123,26 +124,28 @@ _ANGLES = [INDEX["yaw"], INDEX["pitch"], INDEX["roll"]]
 _FLEX = [INDEX[n] for n in INDEX if n.startswith(("mcp_x", "pip", "dip"))]
 
 
-def _euler_in_range(rotations: Rotation) -> np.ndarray:
-    """(N, 3) yaw, pitch, roll (degrees) of rotations, clipped into the ranges."""
-    roll, yaw, pitch = rotations.as_euler("zxy", degrees=True).T
-    angles = np.stack([yaw, pitch, roll], axis=1)
-    return np.clip(angles, LOWER[_ANGLES], UPPER[_ANGLES])
+def _principal_orientations(
+    points: np.ndarray, rng: np.random.Generator, count: int = 32, pool: int = 600
+) -> np.ndarray:
+    """Orientations (count, 3) inside the ranges whose finger axis (hand y) and palm normal
+    (hand z) lie nearest the cloud's longest and shortest principal axes, either sign.
 
-
-def _principal_orientations(points: np.ndarray) -> np.ndarray:
-    """Orientations (N, 3) whose finger axis and palm normal follow the cloud's principal axes."""
+    Drawn from random orientations inside the ranges, so that none is clipped out of shape.
+    """
     centred = points - points.mean(axis=0)
-    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    _, sv, vt = np.linalg.svd(centred, full_matrices=False)
     long_axis, normal = vt[0], vt[2]
-    mats = []
-    for s_long in (1.0, -1.0):
-        for s_normal in (1.0, -1.0):
-            y = s_long * long_axis
-            z = s_normal * normal
-            x = np.cross(y, z)
-            mats.append(np.stack([x, y, z], axis=1))  # columns: hand x, y, z in the world
-    return _euler_in_range(Rotation.from_matrix(np.array(mats)))
+    lo, hi = LOWER[_ANGLES], UPPER[_ANGLES]
+    angles = rng.uniform(lo, hi, size=(pool, 3))
+    mats = Rotation.from_euler("zxy", angles[:, [2, 0, 1]], degrees=True).as_matrix()
+    # |cos| of the angles between the hand's axes and the principal ones: 1 is aligned
+    along = np.abs(mats[:, :, 1] @ long_axis)
+    facing = np.abs(mats[:, :, 2] @ normal)
+    # a flat, elongated cloud says much about both; a fist about neither
+    elongation = 1.0 - sv[1] / max(sv[0], 1e-9)
+    flatness = 1.0 - sv[2] / max(sv[1], 1e-9)
+    score = elongation * along + flatness * facing
+    return angles[np.argsort(-score)[:count]]
 
 
 def _grid_orientations() -> np.ndarray:
@@ -173,14 +176,9 @@ def place_wrists(data: ModelData, thetas: np.ndarray, centroid: np.ndarray) -> n
 
 
 def global_starts(data: ModelData, obs: Observation, rng: np.random.Generator) -> np.ndarray:
-    """Starting poses (N, 21) for the global search: the principal-axis orientations with
-    jittered copies, and the orientation grid, each with the open and the half-closed hand."""
-    principal = _principal_orientations(obs.points)
-    orient = [principal]
-    orient.extend(principal + rng.normal(scale=20.0, size=principal.shape) for _ in range(2))
-    orient = np.clip(
-        np.concatenate(orient + [_grid_orientations()]), LOWER[_ANGLES], UPPER[_ANGLES]
-    )
+    """Starting poses (N, 21) for the global search: orientations that agree with the cloud's
+    principal axes, and a grid over the ranges, each with the open and the half-closed hand."""
+    orient = np.concatenate([_principal_orientations(obs.points, rng), _grid_orientations()])
     fingers = _finger_sets()
     starts = np.repeat(fingers[None], len(orient), axis=0)  # (O, F, 21)
     starts[:, :, _ANGLES] = orient[:, None, :]
@@ -284,9 +282,7 @@ def global_search(
         rigid_energy=rigid_energy,
         keep_after_rigid=settings.starts,
     )
-    theta, more = finger_restarts(
-        build_energy(data, obs, settings, wrist_cut=False), found.theta, settings
-    )
+    theta, more = finger_restarts(search_energy, found.theta, settings)
     energy = build_energy(data, obs, settings)
     final = gauss_newton(
         energy, theta[None], LOWER, UPPER, settings.refine_iterations, settings.tolerance

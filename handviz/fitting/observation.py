@@ -133,12 +133,16 @@ class Observation:
         *,
         max_points: int = 400,
         min_points: int = 30,
+        frame_points: int | None = None,
         cloud_pixel_mm: float = 4.0,
         seed: int = 0,
     ) -> Observation:
         pts = check_points(points, min_points)
+        rng = np.random.default_rng(seed)
+        if frame_points is not None and len(pts) > frame_points:
+            pts = pts[np.sort(rng.choice(len(pts), frame_points, replace=False))]
         if len(pts) > max_points:
-            pick = np.random.default_rng(seed).choice(len(pts), max_points, replace=False)
+            pick = rng.choice(len(pts), max_points, replace=False)
             subset = pts[np.sort(pick)]
         else:
             subset = pts

@@ -68,7 +68,8 @@ def fit_recording(
     otherwise every frame is searched on its own, from no initial pose. ``calibrate``: calibrate
     the hand's scale on the first frame. ``progress(done, total)`` is called after each frame.
     """
-    from handviz.depth import open_recording, segment_hand
+    from handviz.depth.recordings import open_recording
+    from handviz.depth.segmentation import SegmentationError, segment_hand
 
     settings = settings or FitSettings()
     model = model or HandModel()
@@ -88,7 +89,7 @@ def fit_recording(
                 result = tracker.update(segment.points, depth)
             else:
                 result = fit_frame(segment.points, model, depth=depth, settings=settings)
-        except FitError as exc:
+        except (FitError, SegmentationError) as exc:  # no hand in this frame
             frames.append({"index": index, "error": str(exc), "converged": False})
         else:
             entry = result.to_json(index)

@@ -10,6 +10,9 @@ class FitSettings:
     """Weights, budgets and thresholds of fitting. ``FitSettings().replace(...)`` for variants."""
 
     # -- observation -------------------------------------------------------------------------
+    #: a frame's points are first thinned to at most this many (a seeded random subset); the
+    #: residuals reported are over these
+    frame_points: int = 2000
     #: data-to-model uses at most this many points of a frame (a seeded random subset)
     max_points: int = 400
     #: fewer points than this is no hand: a FitError
@@ -22,7 +25,7 @@ class FitSettings:
     huber_mm: float = 4.0
     #: points farther than this beyond the wrist, along the hand, are forearm: data-to-model
     #: and the reported residuals leave them out (mm; None keeps every point)
-    wrist_cut_mm: float | None = 15.0
+    wrist_cut_mm: float | None = 0.0
     #: weight of model-to-data against data-to-model (each is a mean over its samples)
     model_to_data_weight: float = 0.5
     #: a model surface in front of the observed one by more than this is in free space (mm)
@@ -42,12 +45,12 @@ class FitSettings:
 
     # -- global search (particle swarm with Gauss-Newton steps) ----------------------------
     particles: int = 24
-    generations: int = 10
+    generations: int = 8
     #: Gauss-Newton steps each particle takes in each generation of the hybrid
     steps_per_generation: int = 2
     #: of the starting poses (about 240 orientation hypotheses x finger sets), aligned rigidly
     #: on half the search points, this many go on to a full alignment before the swarm
-    starts: int = 64
+    starts: int = 48
     #: the search measures data-to-model on this many of the subset's points
     search_points: int = 200
 
