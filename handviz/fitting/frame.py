@@ -41,7 +41,7 @@ def model_data(model: HandModel) -> ModelData:
     return data
 
 
-def image_evidence(depth: object) -> ImageEvidence | None:
+def image_evidence(depth: object, stride: int = 1) -> ImageEvidence | None:
     """The caller's segmented depth image as ImageEvidence (None stays None).
 
     Accepts ImageEvidence itself, or an object with ``depth`` (H, W) camera Z in mm, ``mask``
@@ -58,13 +58,13 @@ def image_evidence(depth: object) -> ImageEvidence | None:
         ) from None
     if hasattr(intr, "fx"):
         intr = (intr.fx, intr.fy, intr.cx, intr.cy)
-    return ImageEvidence.from_image(image, mask, intr)
+    return ImageEvidence.from_image(image, mask, intr, stride=stride)
 
 
 def observe(points: np.ndarray, depth: object, settings: FitSettings) -> Observation:
     return Observation.build(
         points,
-        image_evidence(depth),
+        image_evidence(depth, settings.image_stride),
         max_points=settings.max_points,
         min_points=settings.min_points,
         frame_points=settings.frame_points,
@@ -81,11 +81,12 @@ def build_energy(
     before: np.ndarray | None = None,
     sample_stride: int = 1,
     wrist_cut: bool = True,
+    candidates: int | None = None,
 ) -> Energy:
     """The energy of a frame. ``wrist_cut=False`` keeps forearm points: the global search must,
     or a wrong pose could hide the points it cannot explain behind its wrist."""
     cut = settings.wrist_cut_mm if wrist_cut else None
-    terms = [DataToModel(obs.subset, settings.huber_mm, wrist_cut_mm=cut)]
+    terms = [DataToModel(obs.subset, settings.huber_mm, wrist_cut_mm=cut, candidates=candidates)]
     if settings.model_to_data_weight > 0:
         terms.append(
             ModelToData(

@@ -45,22 +45,31 @@ class ImageEvidence:
         mask: np.ndarray,
         intrinsics: tuple[float, float, float, float],
         margin: int = _CROP_MARGIN,
+        stride: int = 1,
     ) -> ImageEvidence:
-        """From a depth image (camera Z, mm) and the hand mask of the same shape."""
+        """From a depth image (camera Z, mm) and the hand mask of the same shape.
+
+        ``stride`` keeps every stride-th pixel (the intrinsics scaled to match): the silhouette
+        needs no finer pixels than the model's surface samples are apart.
+        """
         mask = np.asarray(mask, dtype=bool)
-        depth_mm = np.asarray(depth_mm, dtype=float)
+        depth_mm = np.asarray(depth_mm)
         if mask.shape != depth_mm.shape:
             raise FitError(f"hand mask {mask.shape} and depth image {depth_mm.shape} differ")
+        fx, fy, cx, cy = (float(v) for v in intrinsics)
+        if stride > 1:
+            # pixel (stride i, stride j) becomes (i, j): centres stay on integers
+            mask, depth_mm = mask[::stride, ::stride], depth_mm[::stride, ::stride]
+            fx, fy, cx, cy = fx / stride, fy / stride, cx / stride, cy / stride
+            margin = max(margin // stride, 2)
         rows, cols = np.nonzero(mask)
         if rows.size == 0:
             raise FitError("the hand mask is empty: no hand pixel to fit")
         v0, v1 = max(rows.min() - margin, 0), min(rows.max() + margin + 1, mask.shape[0])
         u0, u1 = max(cols.min() - margin, 0), min(cols.max() + margin + 1, mask.shape[1])
         crop_mask = mask[v0:v1, u0:u1]
-        crop_depth = _nearest_surface(
-            crop_mask & (depth_mm[v0:v1, u0:u1] > 0), depth_mm[v0:v1, u0:u1]
-        )
-        fx, fy, cx, cy = (float(v) for v in intrinsics)
+        crop = depth_mm[v0:v1, u0:u1].astype(float)
+        crop_depth = _nearest_surface(crop_mask & (crop > 0), crop)
         return cls(fx, fy, cx, cy, int(u0), int(v0), crop_mask, crop_depth, _nearest(crop_mask))
 
     @classmethod

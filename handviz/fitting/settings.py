@@ -17,6 +17,8 @@ class FitSettings:
     max_points: int = 400
     #: fewer points than this is no hand: a FitError
     min_points: int = 30
+    #: the model-to-data term reads every image_stride-th pixel of a depth image
+    image_stride: int = 2
     #: pixel size (mm) of the image built from a bare point cloud for the model-to-data term
     cloud_pixel_mm: float = 4.0
 
@@ -36,6 +38,10 @@ class FitSettings:
     #: finger-finger collision weight and the overlap allowed before it acts (mm)
     collision_weight: float = 0.2
     collision_margin_mm: float = 1.0
+
+    #: tracking measures each point against only its this many nearest primitives at the
+    #: frame's start (None: against all 16 in every iteration)
+    candidates: int | None = 3
 
     # -- local solver (damped Gauss-Newton with bounds) ------------------------------------
     track_iterations: int = 6
@@ -78,6 +84,10 @@ class FitSettings:
             value = getattr(self, f.name)
             if isinstance(value, int | float) and not isinstance(value, bool) and value < 0:
                 raise ValueError(f"fit setting {f.name} must not be negative, got {value}")
+        if self.image_stride < 1:
+            raise ValueError(
+                f"fit setting image_stride must be at least 1, got {self.image_stride}"
+            )
         if self.min_points < 4:
             raise ValueError(f"fit setting min_points must be at least 4, got {self.min_points}")
         lo, hi = self.scale_range

@@ -94,7 +94,7 @@ class Tracker:
         data = model_data(self.model)
         previous = self._history[-1]
         before = self._history[-2] if len(self._history) > 1 else None
-        energy = build_energy(data, obs, s, previous, before)
+        energy = build_energy(data, obs, s, previous, before, candidates=s.candidates)
         res = gauss_newton(energy, previous[None], LOWER, UPPER, s.track_iterations, s.tolerance)
         theta, cost, iters = res.thetas[0], float(res.costs[0]), res.iterations
         converged = bool(res.converged[0])

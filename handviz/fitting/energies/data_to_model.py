@@ -64,17 +64,48 @@ class DataToModel:
         huber_mm: float = 4.0,
         weight: float = 1.0,
         wrist_cut_mm: float | None = None,
+        candidates: int | None = None,
     ):
         self.points = np.asarray(points, dtype=float)
         self.huber_mm = huber_mm
         self.scale = np.sqrt(weight / len(self.points))
         self.wrist_cut_mm = wrist_cut_mm
+        #: for one pose at a time (tracking): after the first evaluation only each point's
+        #: ``candidates`` nearest primitives there are measured (a frame's poses stay close)
+        self.candidates = candidates
+        self._candidates: np.ndarray | None = None
 
-    def evaluate(self, batch: PoseBatch, jacobian: bool) -> Rows:
+    def _nearest(self, batch: PoseBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Distance (M, P) to the nearest primitive, its index (M, P), the local point."""
+        if self.candidates and batch.size == 1 and self._candidates is not None:
+            return self._nearest_of_candidates(batch)
         d_all, nearest, local = distances(batch, self.points)
         m, p = nearest.shape
         mi, pi = np.arange(m)[:, None], np.arange(p)[None, :]
-        d = d_all[mi, nearest, pi]
+        if self.candidates and batch.size == 1:
+            k = min(self.candidates, d_all.shape[1])
+            self._candidates = np.argpartition(d_all[0], k - 1, axis=0)[:k].T  # (P, k)
+        return d_all[mi, nearest, pi], nearest, local[mi, nearest, pi]
+
+    def _nearest_of_candidates(self, batch: PoseBatch):
+        prims = batch.data.primitives
+        cand = self._candidates  # (P, k)
+        tf = batch.transforms[0, cand]  # (P, k, 4, 4)
+        local = ((self.points[:, None, None, :] - tf[..., None, :3, 3]) @ tf[..., :3, :3])[
+            ..., 0, :
+        ]
+        dims = prims.dims[cand]
+        d = np.where(
+            prims.box[cand],
+            box_distance(local, dims),
+            cylinder_distance(local, dims[..., 0], dims[..., 1]),
+        )
+        best = np.argmin(d, axis=1)
+        rows = np.arange(len(cand))
+        return d[rows, best][None], cand[rows, best][None], local[rows, best][None]
+
+    def evaluate(self, batch: PoseBatch, jacobian: bool) -> Rows:
+        d, nearest, loc = self._nearest(batch)
         r, slope = huber(d, self.huber_mm)
         if self.wrist_cut_mm is not None:
             forearm = beyond_wrist(batch, self.points, self.wrist_cut_mm)
@@ -84,11 +115,11 @@ class DataToModel:
             return Rows(r * self.scale)
         prims = batch.data.primitives
         # the gradient at the nearest primitive only: both formulas on (M, P), then pick
-        loc = local[mi, nearest, pi]  # (M, P, 3)
         dims = prims.dims[nearest]  # (M, P, 3)
         _, g_box = box_sdf(loc, dims)
         _, g_cyl = cylinder_sdf(loc, dims[..., 0], dims[..., 1])
         g_local = np.where(prims.box[nearest][..., None], g_box, g_cyl)
+        mi = np.arange(batch.size)[:, None]
         rot = batch.transforms[mi, nearest, :3, :3]  # (M, P, 3, 3)
         normal = (rot @ g_local[..., None])[..., 0]
         # d(distance) = -normal . velocity of the primitive at the point
