@@ -227,11 +227,15 @@ def real_frames(model: HandModel, pictures: Path | None) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer frames and poses")
+    parser.add_argument("--only-real", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--pictures", type=Path, default=Path("/tmp/handviz-fit"))
     args = parser.parse_args()
     model = HandModel()
     motions = ["open_to_fist", "pointing", "wrist_rotation"]
     n_frames, n_poses = (30, 10) if args.quick else (90, 50)
+    if args.only_real:
+        real_frames(model, args.pictures)
+        return
     track_synthetic(model, motions[:1] if args.quick else motions, n_frames, seed=0)
     single_frames(model, n_poses, seed=0)
     real_frames(model, args.pictures)

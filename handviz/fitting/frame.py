@@ -11,12 +11,17 @@ from __future__ import annotations
 import time
 import weakref
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from handviz.fitting.energies import Collision, DataToModel, Energy, ModelToData, Temporal
-from handviz.fitting.energies.data_to_model import beyond_wrist, nearest_distance
+from handviz.fitting.energies.data_to_model import (
+    FOREARM_COST_MM,
+    beyond_wrist,
+    nearest_distance,
+)
 from handviz.fitting.kinematics import ModelData, PoseBatch
 from handviz.fitting.observation import ImageEvidence, Observation
 from handviz.fitting.results import FitError, FitResult
@@ -295,25 +300,41 @@ def global_search(
 # -- results ----------------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class Residuals:
+    """Distances of a frame's points to the fitted model, and which lie beyond the wrist."""
+
+    distance: np.ndarray  # (P,) mm, absolute
+    forearm: np.ndarray  # (P,) bool
+
+    @property
+    def hand(self) -> np.ndarray:
+        """The distances of the points on the hand side of the wrist (what is reported)."""
+        return self.distance[~self.forearm] if (~self.forearm).any() else self.distance
+
+    def for_checks(self) -> np.ndarray:
+        """Every point, those beyond the wrist counted at the forearm's cost: a wrong pose
+        cannot look good by putting points behind its wrist."""
+        return np.where(self.forearm, FOREARM_COST_MM, self.distance)
+
+
 def residual_stats(
     data: ModelData, theta: np.ndarray, points: np.ndarray, wrist_cut_mm: float | None = None
-) -> np.ndarray:
-    """Absolute distances of the points to the model in pose ``theta``; those beyond the
-    wrist by more than ``wrist_cut_mm`` (forearm) are left out."""
+) -> Residuals:
+    """The distances of the points to the model in pose ``theta``."""
     batch = PoseBatch.compute(data, theta[None])
     dist = np.abs(nearest_distance(batch, points)[0])
-    if wrist_cut_mm is not None:
-        hand = ~beyond_wrist(batch, points, wrist_cut_mm)[0]
-        if hand.any():
-            dist = dist[hand]
-    return dist
+    if wrist_cut_mm is None:
+        return Residuals(dist, np.zeros(len(dist), bool))
+    return Residuals(dist, beyond_wrist(batch, points, wrist_cut_mm)[0])
 
 
-def is_failure(distances: np.ndarray, settings: FitSettings) -> bool:
+def is_failure(residuals: Residuals, settings: FitSettings) -> bool:
     """A fit that explains the points badly: mean residual or share of far points too high."""
+    d = residuals.for_checks()
     return bool(
-        distances.mean() > settings.failure_residual_mm
-        or (distances > settings.outlier_mm).mean() > settings.failure_outlier_share
+        d.mean() > settings.failure_residual_mm
+        or (d > settings.outlier_mm).mean() > settings.failure_outlier_share
     )
 
 
@@ -330,7 +351,8 @@ def make_result(
     recovered: bool = False,
 ) -> FitResult:
     theta = np.clip(theta, LOWER, UPPER)  # the solver keeps to the box; make it exact
-    dist = residual_stats(data, theta, obs.points, settings.wrist_cut_mm)
+    res = residual_stats(data, theta, obs.points, settings.wrist_cut_mm)
+    dist = res.hand
     joints = PoseBatch.compute(data, theta[None]).joints()[0]
     return FitResult(
         theta=theta,
@@ -339,10 +361,11 @@ def make_result(
         residual_median_mm=float(np.median(dist)),
         iterations=int(iterations),
         time_ms=(time.perf_counter() - started) * 1e3,
-        converged=bool(solver_converged and not is_failure(dist, settings)),
+        converged=bool(solver_converged and not is_failure(res, settings)),
         scale=data.scale,
         recovered=recovered,
         energy=float(energy),
+        extra={"forearm_points": int(res.forearm.sum())},
     )
 
 

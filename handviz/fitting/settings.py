@@ -62,10 +62,12 @@ class FitSettings:
 
     # -- tracking --------------------------------------------------------------------------
     #: a fit whose mean data-to-model residual exceeds this is a failure (mm)
-    failure_residual_mm: float = 9.0
+    failure_residual_mm: float = 6.0
     #: ... or whose share of points farther than ``outlier_mm`` from the model exceeds this
-    failure_outlier_share: float = 0.25
+    failure_outlier_share: float = 0.08
     outlier_mm: float = 15.0
+    #: tracking tries each finger afresh when more than this share of points is that far
+    finger_check_share: float = 0.04
 
     # -- scale calibration -----------------------------------------------------------------
     scale_range: tuple[float, float] = (0.75, 1.3)

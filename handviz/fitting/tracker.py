@@ -16,6 +16,7 @@ import numpy as np
 from handviz.fitting.calibration import calibrate_scale
 from handviz.fitting.frame import (
     build_energy,
+    finger_restarts,
     global_search,
     is_failure,
     make_result,
@@ -99,7 +100,17 @@ class Tracker:
         theta, cost, iters = res.thetas[0], float(res.costs[0]), res.iterations
         converged = bool(res.converged[0])
         recovered = False
-        if is_failure(residual_stats(data, theta, obs.points, s.wrist_cut_mm), s):
+        dist = residual_stats(data, theta, obs.points, s.wrist_cut_mm)
+        if (dist.for_checks() > s.outlier_mm).mean() > s.finger_check_share:
+            # points the model leaves far away: often a finger left curled where it opened (or
+            # the reverse); try each finger afresh, a cheap partial recovery
+            plain = build_energy(data, obs, s)
+            fixed, more = finger_restarts(plain, theta, s)
+            iters += more
+            if plain.cost(fixed[None])[0] < plain.cost(theta[None])[0]:
+                theta = fixed
+                dist = residual_stats(data, theta, obs.points, s.wrist_cut_mm)
+        if is_failure(dist, s):
             # lost: search globally (without the pull to the poses that failed), keep the better
             plain = build_energy(data, obs, s)
             found, found_cost, more, found_conv = global_search(

@@ -53,6 +53,10 @@ def beyond_wrist(batch: PoseBatch, points: np.ndarray, cut_mm: float) -> np.ndar
     return along < -cut_mm
 
 
+#: what a point beyond the wrist costs: as much as a point this far from the model (mm)
+FOREARM_COST_MM = 12.0
+
+
 class DataToModel:
     """sum_i huber(d_i) / P over the points of the frame's subset."""
 
@@ -70,6 +74,7 @@ class DataToModel:
         self.huber_mm = huber_mm
         self.scale = np.sqrt(weight / len(self.points))
         self.wrist_cut_mm = wrist_cut_mm
+        self._forearm_residual = float(huber(np.array(FOREARM_COST_MM), huber_mm)[0])
         #: for one pose at a time (tracking): after the first evaluation only each point's
         #: ``candidates`` nearest primitives there are measured (a frame's poses stay close)
         self.candidates = candidates
@@ -108,8 +113,11 @@ class DataToModel:
         d, nearest, loc = self._nearest(batch)
         r, slope = huber(d, self.huber_mm)
         if self.wrist_cut_mm is not None:
+            # a point beyond the wrist costs as much as one this far from the model, whatever
+            # the pose: the forearm does not drag the palm, and hiding a palm point behind the
+            # wrist gains nothing
             forearm = beyond_wrist(batch, self.points, self.wrist_cut_mm)
-            r = np.where(forearm, 0.0, r)
+            r = np.where(forearm, self._forearm_residual, r)
             slope = np.where(forearm, 0.0, slope)
         if not jacobian:
             return Rows(r * self.scale)
