@@ -35,6 +35,7 @@ from handviz.depth.frames import DepthFrame  # noqa: E402
 from handviz.depth.recordings import open_recording  # noqa: E402
 from handviz.depth.segmentation import SegmentationError, segment_hand  # noqa: E402
 from handviz.depth.synthetic import (  # noqa: E402
+    HAND,
     KinectNoise,
     SceneRenderer,
     render_depth,
@@ -130,37 +131,45 @@ def single_frames(model: HandModel, n: int, seed: int) -> None:
     noise = KinectNoise(torso=False)
     renderer = SceneRenderer(model, KINECT_V1, noise)
     rng = np.random.default_rng([seed, 2])
-    errors, cpu_times, wall_times, no_hand = [], [], [], 0
+    errors = {"segmented": [], "exact mask": []}
+    cpu_times, wall_times, no_hand = [], [], 0
     for k, theta in enumerate(random_poses(n, seed)):
-        frame = DepthFrame(renderer.render(theta, None, rng), KINECT_V1, index=k)
+        depth_mm, labels = renderer.render(theta, None, rng, labels=True)
+        frame = DepthFrame(depth_mm, KINECT_V1, index=k)
+        truth = model.forward_batch(theta[None])[0]
+        # end to end: handviz.depth's segmentation, then the fit
         try:
             seg = segment_hand(frame)
             depth = SegmentedDepth(seg.depth, seg.mask, KINECT_V1)
             result, cpu, wall = timed(fit_frame, seg.points, model, depth=depth)
+            errors["segmented"].append(np.linalg.norm(result.joints - truth, axis=1).mean())
         except (FitError, SegmentationError):
             no_hand += 1
-            errors.append(np.inf)
+            errors["segmented"].append(np.inf)
+        # the fit alone: the renderer's own hand pixels as the mask
+        mask = (labels == HAND) & (depth_mm > 0)
+        points = frame.points(mask)
+        try:
+            result, cpu, wall = timed(
+                fit_frame, points, model, depth=SegmentedDepth(depth_mm, mask, KINECT_V1)
+            )
+        except FitError:  # the hand wholly hidden (e.g. behind the forearm)
+            errors["exact mask"].append(np.inf)
             continue
-        truth = model.forward_batch(theta[None])[0]
-        errors.append(float(np.linalg.norm(result.joints - truth, axis=1).mean()))
+        errors["exact mask"].append(np.linalg.norm(result.joints - truth, axis=1).mean())
         cpu_times.append(cpu)
         wall_times.append(wall)
-    errors = np.array(errors)
-    good = errors <= 15.0
+    for name, errs in errors.items():
+        share = float(np.mean(np.array(errs) <= 15.0))
+        line(f"one frame ({name}): share within 15 mm", 100 * share, "%", ">= 80 %", share / 0.8)
+    med = float(np.median(cpu_times))
+    line("one frame: median time", med, "ms", "< 1000 ms", med / 1e3)
     fast = np.array(cpu_times) < 1000.0
-    share = good.mean()
-    line("one frame: share within 15 mm", 100 * share, "%", ">= 80 %", share / 0.8)
-    line(
-        "one frame: median time",
-        np.median(cpu_times),
-        "ms",
-        "< 1000 ms",
-        np.median(cpu_times) / 1e3,
-    )
     print(
-        f"  ({100 * fast.mean():.0f} % of frames under 1 s CPU, slowest {max(cpu_times):.0f} ms;"
-        f" median wall {np.median(wall_times):.0f} ms; median error {np.median(errors):.1f} mm;"
-        f" {no_hand} frames where segmentation found no hand, counted as misses)"
+        f"  ({100 * fast.mean():.0f} % of fits under 1 s CPU, slowest {max(cpu_times):.0f} ms;"
+        f" median wall {np.median(wall_times):.0f} ms; median error (exact mask)"
+        f" {np.median(errors['exact mask']):.1f} mm; segmentation found no hand in {no_hand}"
+        " frames, counted as misses)"
     )
 
 

@@ -62,10 +62,15 @@ class FitSettings:
 
     # -- tracking --------------------------------------------------------------------------
     #: a fit whose mean data-to-model residual exceeds this is a failure (mm)
-    failure_residual_mm: float = 6.0
+    failure_residual_mm: float = 9.0
     #: ... or whose share of points farther than ``outlier_mm`` from the model exceeds this
-    failure_outlier_share: float = 0.08
+    failure_outlier_share: float = 0.25
     outlier_mm: float = 15.0
+    #: ... or, in tracking, whose mean residual jumps to this many times the recent mean (and
+    #: above 4 mm): a sudden jump is a lost hand, a slow rise a hard pose
+    failure_jump: float = 3.0
+    #: the global search's pose replaces the tracked one if its energy is below this fraction
+    recovery_gain: float = 0.7
     #: tracking tries each finger afresh when more than this share of points is that far
     finger_check_share: float = 0.04
 

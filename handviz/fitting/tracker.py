@@ -44,10 +44,12 @@ class Tracker:
         self.frames = 0
         self.recoveries = 0
         self._history: list[np.ndarray] = []
+        self._recent: float | None = None
 
     def reset(self) -> None:
         """Forget the previous poses (and the calibration): the next frame searches globally."""
         self._history = []
+        self._recent = None
         self.model = self.base_model
 
     @property
@@ -62,6 +64,7 @@ class Tracker:
             obs = observe(points, depth, s)
         except FitError:
             self._history = []  # the hand is lost: search anew when it is back
+            self._recent = None
             raise
         self.frames += 1
         if not self._history:
@@ -69,6 +72,13 @@ class Tracker:
         else:
             result = self._track(obs, started)
         self._history = (self._history + [result.theta])[-2:]
+        # the recent mean residual (all points, forearm at its cost), for the jump test
+        mean = float(
+            residual_stats(model_data(self.model), result.theta, obs.points, s.wrist_cut_mm)
+            .for_checks()
+            .mean()
+        )
+        self._recent = mean if self._recent is None else 0.7 * self._recent + 0.3 * mean
         return result
 
     def _first(self, points, depth, obs, started) -> FitResult:
@@ -110,14 +120,18 @@ class Tracker:
             if plain.cost(fixed[None])[0] < plain.cost(theta[None])[0]:
                 theta = fixed
                 dist = residual_stats(data, theta, obs.points, s.wrist_cut_mm)
-        if is_failure(dist, s):
+        mean = float(dist.hand.mean())
+        jumped = self._recent is not None and mean > max(s.failure_jump * self._recent, 4.0)
+        if jumped or is_failure(dist, s):
             # lost: search globally (without the pull to the poses that failed), keep the better
             plain = build_energy(data, obs, s)
             found, found_cost, more, found_conv = global_search(
                 data, obs, s, extra_starts=np.stack([previous, theta])
             )
             iters += more
-            if found_cost < plain.cost(theta[None])[0]:
+            # a clear improvement only: a hard frame (a fist seen end-on) is not a lost hand,
+            # and an almost-as-good pose elsewhere is likelier a mirror image than the truth
+            if found_cost < s.recovery_gain * plain.cost(theta[None])[0]:
                 theta, cost, converged, recovered = found, found_cost, found_conv, True
                 self.recoveries += 1
         return make_result(
