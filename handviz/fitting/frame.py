@@ -349,9 +349,11 @@ def make_result(
     solver_converged: bool,
     energy: float,
     recovered: bool = False,
+    residuals: Residuals | None = None,
 ) -> FitResult:
+    """The result of a fit; ``residuals`` of ``theta`` if already measured."""
     theta = np.clip(theta, LOWER, UPPER)  # the solver keeps to the box; make it exact
-    res = residual_stats(data, theta, obs.points, settings.wrist_cut_mm)
+    res = residuals or residual_stats(data, theta, obs.points, settings.wrist_cut_mm)
     dist = res.hand
     joints = PoseBatch.compute(data, theta[None]).joints()[0]
     return FitResult(

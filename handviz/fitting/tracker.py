@@ -105,7 +105,9 @@ class Tracker:
         data = model_data(self.model)
         previous = self._history[-1]
         before = self._history[-2] if len(self._history) > 1 else None
-        energy = build_energy(data, obs, s, previous, before, candidates=s.candidates)
+        energy = build_energy(
+            data, obs, s, previous, before, sample_stride=2, candidates=s.candidates
+        )
         res = gauss_newton(energy, previous[None], LOWER, UPPER, s.track_iterations, s.tolerance)
         theta, cost, iters = res.thetas[0], float(res.costs[0]), res.iterations
         converged = bool(res.converged[0])
@@ -134,6 +136,7 @@ class Tracker:
             if found_cost < s.recovery_gain * plain.cost(theta[None])[0]:
                 theta, cost, converged, recovered = found, found_cost, found_conv, True
                 self.recoveries += 1
+                dist = None
         return make_result(
             data,
             theta,
@@ -144,4 +147,5 @@ class Tracker:
             solver_converged=converged,
             energy=cost,
             recovered=recovered,
+            residuals=dist,
         )
