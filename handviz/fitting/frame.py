@@ -61,8 +61,6 @@ def image_evidence(depth: object, stride: int = 1) -> ImageEvidence | None:
             "depth must be a segmented depth image with .depth, .mask and .intrinsics, "
             f"got {type(depth).__name__}"
         ) from None
-    if hasattr(intr, "fx"):
-        intr = (intr.fx, intr.fy, intr.cx, intr.cy)
     return ImageEvidence.from_image(image, mask, intr, stride=stride)
 
 

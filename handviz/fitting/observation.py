@@ -43,11 +43,13 @@ class ImageEvidence:
         cls,
         depth_mm: np.ndarray,
         mask: np.ndarray,
-        intrinsics: tuple[float, float, float, float],
+        intrinsics: object,
         margin: int = _CROP_MARGIN,
         stride: int = 1,
     ) -> ImageEvidence:
         """From a depth image (camera Z, mm) and the hand mask of the same shape.
+
+        ``intrinsics``: an object with ``fx fy cx cy`` or those four numbers.
 
         ``stride`` keeps every stride-th pixel (the intrinsics scaled to match): the silhouette
         needs no finer pixels than the model's surface samples are apart.
@@ -56,6 +58,8 @@ class ImageEvidence:
         depth_mm = np.asarray(depth_mm)
         if mask.shape != depth_mm.shape:
             raise FitError(f"hand mask {mask.shape} and depth image {depth_mm.shape} differ")
+        if hasattr(intrinsics, "fx"):  # handviz.depth.Intrinsics, or alike
+            intrinsics = (intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy)
         fx, fy, cx, cy = (float(v) for v in intrinsics)
         if stride > 1:
             # pixel (stride i, stride j) becomes (i, j): centres stay on integers

@@ -82,7 +82,8 @@ def test_data_to_model_is_zero_on_the_surface_and_robust(model, scene):
     pts, _ = scene
     data = model_data(model)
     term = DataToModel(pts[:500], huber_mm=4.0)
-    assert np.abs(term.evaluate(PoseBatch.compute(data, BASE[None]), False).r).max() < 1e-9
+    # (the renderer keeps depth in float32: a micrometre)
+    assert np.abs(term.evaluate(PoseBatch.compute(data, BASE[None]), False).r).max() < 1e-4
     shifted = BASE.copy()
     shifted[0] += 30.0
     assert np.abs(term.evaluate(PoseBatch.compute(data, shifted[None]), False).r).max() > 0.1

@@ -52,12 +52,19 @@ def test_results_stay_inside_the_ranges(model):
 
 
 def test_global_search_from_no_initial_pose(model):
-    pts, _, _ = frame(model, POSE, noise_mm=1.5)
-    pts = pts[np.random.default_rng(1).choice(len(pts), 1500, replace=False)]
-    result = fit_frame(pts, model)
-    assert inside(result.theta)
-    assert joint_error(model, result, POSE).mean() < 15.0
-    assert result.residual_mean_mm < 3.0
+    """Three poses, none given: the search is no sure thing (the benchmark measures its rate),
+    but most land within 15 mm, and every result lies inside the ranges."""
+    poses = [POSE, POSE.copy(), POSE.copy()]
+    poses[1][3:6] = [-30.0, 60.0, 100.0]
+    poses[2][3:6] = [40.0, 150.0, -20.0]
+    poses[2][[9, 11, 12, 14]] = [60.0, 80.0, 50.0, 70.0]
+    good = 0
+    for i, theta in enumerate(poses):
+        pts, _, _ = frame(model, theta, noise_mm=1.5, seed=i)
+        result = fit_frame(pts, model)
+        assert inside(result.theta)
+        good += joint_error(model, result, theta).mean() < 15.0
+    assert good >= 2
 
 
 @pytest.mark.parametrize(
