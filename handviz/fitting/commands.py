@@ -49,6 +49,11 @@ def register(subparsers) -> None:
         metavar="N",
         help="parallel processes (default: one per recording, at most the number of CPUs)",
     )
+    p.add_argument(
+        "--sensor",
+        metavar="NAME",
+        help="camera of image folders without intrinsics.json (sr305, kinect_v1, nyu)",
+    )
     p.add_argument("--max-frames", type=int, default=None, metavar="N", help="fit the first N")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
@@ -82,6 +87,11 @@ def _task(path: str, out: str, options: dict, queue, slot: int) -> dict:
     return content["summary"]
 
 
+def _error(path: str, exc: Exception) -> str:
+    text = str(exc)
+    return f"handviz fit: error: {text}" if path in text else f"handviz fit: error: {path}: {text}"
+
+
 def _report(path: str, out: Path, summary: dict) -> str:
     line = f"{path}: {summary['fitted']}/{summary['frames']} frames fitted"
     if "residual_mm" in summary:
@@ -111,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
         "calibrate": args.calibrate,
         "settings": FitSettings(),
         "max_frames": args.max_frames,
+        "sensor": args.sensor,
     }
     jobs = args.jobs or min(len(recordings), os.cpu_count() or 1)
     bars = [
@@ -140,7 +151,7 @@ def _run_one(rec: str, out: Path, options: dict, bar, quiet: bool) -> int:
         content = fit_recording(rec, progress=progress, **options)
         write_fit_file(out, content)
     except (ValueError, OSError) as exc:
-        print(f"handviz fit: error: {rec}: {exc}", file=sys.stderr)
+        print(_error(rec, exc), file=sys.stderr)
         return 1
     tqdm.write(_report(rec, out, content["summary"]))
     return 0
@@ -170,7 +181,7 @@ def _run_parallel(recordings, outs, options, bars, jobs: int, quiet: bool) -> in
                     try:
                         summary = f.result()
                     except (ValueError, OSError) as exc:
-                        print(f"handviz fit: error: {recordings[i]}: {exc}", file=sys.stderr)
+                        print(_error(recordings[i], exc), file=sys.stderr)
                         failed += 1
                     else:
                         tqdm.write(_report(recordings[i], outs[i], summary))

@@ -61,19 +61,21 @@ def fit_recording(
     calibrate: bool = False,
     model: HandModel | None = None,
     max_frames: int | None = None,
+    sensor: str | None = None,
 ) -> dict:
     """Fit every frame of a recording; returns the content of its fit file.
 
     ``track``: each frame starts from the previous fit (with failure detection and recovery);
     otherwise every frame is searched on its own, from no initial pose. ``calibrate``: calibrate
     the hand's scale on the first frame. ``progress(done, total)`` is called after each frame.
+    ``sensor`` names the camera of an image folder without ``intrinsics.json`` (e.g. "sr305").
     """
     from handviz.depth.recordings import open_recording
     from handviz.depth.segmentation import SegmentationError, segment_hand
 
     settings = settings or FitSettings()
     model = model or HandModel()
-    recording = open_recording(path)
+    recording = open_recording(path, sensor=sensor)
     total = len(recording) if max_frames is None else min(len(recording), max_frames)
     tracker = Tracker(model, settings, calibrate=calibrate) if track else None
     started = time.perf_counter()

@@ -89,3 +89,15 @@ def test_cli_bad_input_is_one_clear_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "a.npz" in err and "Traceback" not in err
     assert not (tmp_path / "x.json").exists()
+
+
+def test_cli_fits_real_sr305_frames(sr305_dir, tmp_path):
+    out = tmp_path / "real.json"
+    seq = sr305_dir / "20210326-231615"
+    argv = ["fit", str(seq), "--sensor", "sr305", "--calibrate", "--max-frames", "2", "--quiet"]
+    assert main(argv + ["--out", str(out)]) == 0
+    content = json.loads(out.read_text())
+    assert content["summary"]["fitted"] == 2
+    assert 0.7 < content["summary"]["scale"] < 1.3
+    # the hand is explained to a few millimetres (the benchmark measures all 19 frames)
+    assert all(f["residual_mm"]["median"] < 6.0 for f in content["frames"])
