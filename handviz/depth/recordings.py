@@ -20,7 +20,7 @@ import json
 import math
 import os
 import re
-import tempfile
+import uuid
 import zipfile
 import zlib
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -255,13 +255,15 @@ def save_recording(
     if meta:
         arrays["meta"] = np.array(json.dumps(dict(meta)))
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    # a new temp file beside the target (same file system, so the rename is atomic; created
+    # with open(), so it gets the usual permissions)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
     try:
-        with os.fdopen(fd, "wb") as fh:
+        with open(tmp, "xb") as fh:
             np.savez_compressed(fh, **arrays)
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
     return path
 
@@ -385,7 +387,7 @@ def _timestamps_from_names(files: Sequence[Path], fps: float) -> np.ndarray:
 
 def read_image_folder(
     path: str | Path,
-    intrinsics: Intrinsics | None = None,
+    intrinsics: Intrinsics | Sequence[float] | None = None,
     depth_unit_mm: float | None = None,
     sensor: str | None = None,
     fps: float | None = None,
@@ -393,8 +395,9 @@ def read_image_folder(
 ) -> Recording:
     """A folder of 16-bit PNG depth images (or NYU RGB frames), one frame a file.
 
-    Intrinsics and the depth unit come from, in this order: the arguments, ``sensor`` (a key of
-    :data:`SENSORS`), the folder's ``intrinsics.json``. NYU frames need none of them. File names
+    Intrinsics and the depth unit come from, in this order: the arguments (``intrinsics`` an
+    :class:`Intrinsics` or fx, fy, cx, cy), ``sensor`` (a key of :data:`SENSORS`), the folder's
+    ``intrinsics.json``. NYU frames need none of them. File names
     are sorted naturally; a trailing frame number in every name sets the timestamps
     (number / fps), so every-20th-frame folders keep their timing.
     """
@@ -408,6 +411,11 @@ def read_image_folder(
     info = _load_intrinsics_json(info_path) if info_path.is_file() else {}
     known = _sensor(sensor, folder) if sensor else (SENSORS["nyu"] if nyu else None)
     h, w = first.shape[:2]
+    if intrinsics is not None and not isinstance(intrinsics, Intrinsics):
+        try:  # fx, fy, cx, cy: the size is the images'
+            intrinsics = Intrinsics.from_array(intrinsics, w, h)
+        except ValueError as exc:
+            raise RecordingError(f"{folder}: bad intrinsics {intrinsics!r}: {exc}") from None
     if intrinsics is None:
         if known is not None:
             intrinsics = known.intrinsics
@@ -618,6 +626,11 @@ def read_cloud_files(
 ) -> Recording:
     """PLY/PCD point clouds, one frame a file, each rendered into a depth image."""
     intr = intrinsics or KINECT_V1
+    if not isinstance(intr, Intrinsics):
+        raise RecordingError(
+            f"{where or files[0]}: point clouds need full intrinsics (fx, fy, cx, cy, width, "
+            f"height) to be seen through, got {intrinsics!r}"
+        )
     fps = float(fps or DEFAULT_FPS)
     depths = []
     for f in files:
@@ -641,7 +654,7 @@ def read_cloud_files(
 def open_recording(
     path: str | Path,
     *,
-    intrinsics: Intrinsics | None = None,
+    intrinsics: Intrinsics | Sequence[float] | None = None,
     depth_unit_mm: float | None = None,
     sensor: str | None = None,
     fps: float | None = None,
