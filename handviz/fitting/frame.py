@@ -11,12 +11,17 @@ from __future__ import annotations
 import time
 import weakref
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from handviz.fitting.energies import Collision, DataToModel, Energy, ModelToData, Temporal
-from handviz.fitting.energies.data_to_model import beyond_wrist, nearest_distance
+from handviz.fitting.energies.data_to_model import (
+    FOREARM_COST_MM,
+    beyond_wrist,
+    nearest_distance,
+)
 from handviz.fitting.kinematics import ModelData, PoseBatch
 from handviz.fitting.observation import ImageEvidence, Observation
 from handviz.fitting.results import FitError, FitResult
@@ -41,7 +46,7 @@ def model_data(model: HandModel) -> ModelData:
     return data
 
 
-def image_evidence(depth: object) -> ImageEvidence | None:
+def image_evidence(depth: object, stride: int = 1) -> ImageEvidence | None:
     """The caller's segmented depth image as ImageEvidence (None stays None).
 
     Accepts ImageEvidence itself, or an object with ``depth`` (H, W) camera Z in mm, ``mask``
@@ -56,17 +61,16 @@ def image_evidence(depth: object) -> ImageEvidence | None:
             "depth must be a segmented depth image with .depth, .mask and .intrinsics, "
             f"got {type(depth).__name__}"
         ) from None
-    if hasattr(intr, "fx"):
-        intr = (intr.fx, intr.fy, intr.cx, intr.cy)
-    return ImageEvidence.from_image(image, mask, intr)
+    return ImageEvidence.from_image(image, mask, intr, stride=stride)
 
 
 def observe(points: np.ndarray, depth: object, settings: FitSettings) -> Observation:
     return Observation.build(
         points,
-        image_evidence(depth),
+        image_evidence(depth, settings.image_stride),
         max_points=settings.max_points,
         min_points=settings.min_points,
+        frame_points=settings.frame_points,
         cloud_pixel_mm=settings.cloud_pixel_mm,
         seed=settings.seed,
     )
@@ -80,11 +84,12 @@ def build_energy(
     before: np.ndarray | None = None,
     sample_stride: int = 1,
     wrist_cut: bool = True,
+    candidates: int | None = None,
 ) -> Energy:
     """The energy of a frame. ``wrist_cut=False`` keeps forearm points: the global search must,
     or a wrong pose could hide the points it cannot explain behind its wrist."""
     cut = settings.wrist_cut_mm if wrist_cut else None
-    terms = [DataToModel(obs.subset, settings.huber_mm, wrist_cut_mm=cut)]
+    terms = [DataToModel(obs.subset, settings.huber_mm, wrist_cut_mm=cut, candidates=candidates)]
     if settings.model_to_data_weight > 0:
         terms.append(
             ModelToData(
@@ -123,26 +128,28 @@ _ANGLES = [INDEX["yaw"], INDEX["pitch"], INDEX["roll"]]
 _FLEX = [INDEX[n] for n in INDEX if n.startswith(("mcp_x", "pip", "dip"))]
 
 
-def _euler_in_range(rotations: Rotation) -> np.ndarray:
-    """(N, 3) yaw, pitch, roll (degrees) of rotations, clipped into the ranges."""
-    roll, yaw, pitch = rotations.as_euler("zxy", degrees=True).T
-    angles = np.stack([yaw, pitch, roll], axis=1)
-    return np.clip(angles, LOWER[_ANGLES], UPPER[_ANGLES])
+def _principal_orientations(
+    points: np.ndarray, rng: np.random.Generator, count: int = 32, pool: int = 600
+) -> np.ndarray:
+    """Orientations (count, 3) inside the ranges whose finger axis (hand y) and palm normal
+    (hand z) lie nearest the cloud's longest and shortest principal axes, either sign.
 
-
-def _principal_orientations(points: np.ndarray) -> np.ndarray:
-    """Orientations (N, 3) whose finger axis and palm normal follow the cloud's principal axes."""
+    Drawn from random orientations inside the ranges, so that none is clipped out of shape.
+    """
     centred = points - points.mean(axis=0)
-    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    _, sv, vt = np.linalg.svd(centred, full_matrices=False)
     long_axis, normal = vt[0], vt[2]
-    mats = []
-    for s_long in (1.0, -1.0):
-        for s_normal in (1.0, -1.0):
-            y = s_long * long_axis
-            z = s_normal * normal
-            x = np.cross(y, z)
-            mats.append(np.stack([x, y, z], axis=1))  # columns: hand x, y, z in the world
-    return _euler_in_range(Rotation.from_matrix(np.array(mats)))
+    lo, hi = LOWER[_ANGLES], UPPER[_ANGLES]
+    angles = rng.uniform(lo, hi, size=(pool, 3))
+    mats = Rotation.from_euler("zxy", angles[:, [2, 0, 1]], degrees=True).as_matrix()
+    # |cos| of the angles between the hand's axes and the principal ones: 1 is aligned
+    along = np.abs(mats[:, :, 1] @ long_axis)
+    facing = np.abs(mats[:, :, 2] @ normal)
+    # a flat, elongated cloud says much about both; a fist about neither
+    elongation = 1.0 - sv[1] / max(sv[0], 1e-9)
+    flatness = 1.0 - sv[2] / max(sv[1], 1e-9)
+    score = elongation * along + flatness * facing
+    return angles[np.argsort(-score)[:count]]
 
 
 def _grid_orientations() -> np.ndarray:
@@ -173,14 +180,9 @@ def place_wrists(data: ModelData, thetas: np.ndarray, centroid: np.ndarray) -> n
 
 
 def global_starts(data: ModelData, obs: Observation, rng: np.random.Generator) -> np.ndarray:
-    """Starting poses (N, 21) for the global search: the principal-axis orientations with
-    jittered copies, and the orientation grid, each with the open and the half-closed hand."""
-    principal = _principal_orientations(obs.points)
-    orient = [principal]
-    orient.extend(principal + rng.normal(scale=20.0, size=principal.shape) for _ in range(2))
-    orient = np.clip(
-        np.concatenate(orient + [_grid_orientations()]), LOWER[_ANGLES], UPPER[_ANGLES]
-    )
+    """Starting poses (N, 21) for the global search: orientations that agree with the cloud's
+    principal axes, and a grid over the ranges, each with the open and the half-closed hand."""
+    orient = np.concatenate([_principal_orientations(obs.points, rng), _grid_orientations()])
     fingers = _finger_sets()
     starts = np.repeat(fingers[None], len(orient), axis=0)  # (O, F, 21)
     starts[:, :, _ANGLES] = orient[:, None, :]
@@ -284,9 +286,7 @@ def global_search(
         rigid_energy=rigid_energy,
         keep_after_rigid=settings.starts,
     )
-    theta, more = finger_restarts(
-        build_energy(data, obs, settings, wrist_cut=False), found.theta, settings
-    )
+    theta, more = finger_restarts(search_energy, found.theta, settings)
     energy = build_energy(data, obs, settings)
     final = gauss_newton(
         energy, theta[None], LOWER, UPPER, settings.refine_iterations, settings.tolerance
@@ -298,25 +298,41 @@ def global_search(
 # -- results ----------------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class Residuals:
+    """Distances of a frame's points to the fitted model, and which lie beyond the wrist."""
+
+    distance: np.ndarray  # (P,) mm, absolute
+    forearm: np.ndarray  # (P,) bool
+
+    @property
+    def hand(self) -> np.ndarray:
+        """The distances of the points on the hand side of the wrist (what is reported)."""
+        return self.distance[~self.forearm] if (~self.forearm).any() else self.distance
+
+    def for_checks(self) -> np.ndarray:
+        """Every point, those beyond the wrist counted at the forearm's cost: a wrong pose
+        cannot look good by putting points behind its wrist."""
+        return np.where(self.forearm, FOREARM_COST_MM, self.distance)
+
+
 def residual_stats(
     data: ModelData, theta: np.ndarray, points: np.ndarray, wrist_cut_mm: float | None = None
-) -> np.ndarray:
-    """Absolute distances of the points to the model in pose ``theta``; those beyond the
-    wrist by more than ``wrist_cut_mm`` (forearm) are left out."""
+) -> Residuals:
+    """The distances of the points to the model in pose ``theta``."""
     batch = PoseBatch.compute(data, theta[None])
     dist = np.abs(nearest_distance(batch, points)[0])
-    if wrist_cut_mm is not None:
-        hand = ~beyond_wrist(batch, points, wrist_cut_mm)[0]
-        if hand.any():
-            dist = dist[hand]
-    return dist
+    if wrist_cut_mm is None:
+        return Residuals(dist, np.zeros(len(dist), bool))
+    return Residuals(dist, beyond_wrist(batch, points, wrist_cut_mm)[0])
 
 
-def is_failure(distances: np.ndarray, settings: FitSettings) -> bool:
+def is_failure(residuals: Residuals, settings: FitSettings) -> bool:
     """A fit that explains the points badly: mean residual or share of far points too high."""
+    d = residuals.for_checks()
     return bool(
-        distances.mean() > settings.failure_residual_mm
-        or (distances > settings.outlier_mm).mean() > settings.failure_outlier_share
+        d.mean() > settings.failure_residual_mm
+        or (d > settings.outlier_mm).mean() > settings.failure_outlier_share
     )
 
 
@@ -331,9 +347,12 @@ def make_result(
     solver_converged: bool,
     energy: float,
     recovered: bool = False,
+    residuals: Residuals | None = None,
 ) -> FitResult:
+    """The result of a fit; ``residuals`` of ``theta`` if already measured."""
     theta = np.clip(theta, LOWER, UPPER)  # the solver keeps to the box; make it exact
-    dist = residual_stats(data, theta, obs.points, settings.wrist_cut_mm)
+    res = residuals or residual_stats(data, theta, obs.points, settings.wrist_cut_mm)
+    dist = res.hand
     joints = PoseBatch.compute(data, theta[None]).joints()[0]
     return FitResult(
         theta=theta,
@@ -342,10 +361,11 @@ def make_result(
         residual_median_mm=float(np.median(dist)),
         iterations=int(iterations),
         time_ms=(time.perf_counter() - started) * 1e3,
-        converged=bool(solver_converged and not is_failure(dist, settings)),
+        converged=bool(solver_converged and not is_failure(res, settings)),
         scale=data.scale,
         recovered=recovered,
         energy=float(energy),
+        extra={"forearm_points": int(res.forearm.sum())},
     )
 
 

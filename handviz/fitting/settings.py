@@ -10,10 +10,15 @@ class FitSettings:
     """Weights, budgets and thresholds of fitting. ``FitSettings().replace(...)`` for variants."""
 
     # -- observation -------------------------------------------------------------------------
+    #: a frame's points are first thinned to at most this many (a seeded random subset); the
+    #: residuals reported are over these
+    frame_points: int = 2000
     #: data-to-model uses at most this many points of a frame (a seeded random subset)
     max_points: int = 400
     #: fewer points than this is no hand: a FitError
     min_points: int = 30
+    #: the model-to-data term reads every image_stride-th pixel of a depth image
+    image_stride: int = 2
     #: pixel size (mm) of the image built from a bare point cloud for the model-to-data term
     cloud_pixel_mm: float = 4.0
 
@@ -22,7 +27,7 @@ class FitSettings:
     huber_mm: float = 4.0
     #: points farther than this beyond the wrist, along the hand, are forearm: data-to-model
     #: and the reported residuals leave them out (mm; None keeps every point)
-    wrist_cut_mm: float | None = 15.0
+    wrist_cut_mm: float | None = 0.0
     #: weight of model-to-data against data-to-model (each is a mean over its samples)
     model_to_data_weight: float = 0.5
     #: a model surface in front of the observed one by more than this is in free space (mm)
@@ -34,6 +39,10 @@ class FitSettings:
     collision_weight: float = 0.2
     collision_margin_mm: float = 1.0
 
+    #: tracking measures each point against only its this many nearest primitives at the
+    #: frame's start (None: against all 16 in every iteration)
+    candidates: int | None = 3
+
     # -- local solver (damped Gauss-Newton with bounds) ------------------------------------
     track_iterations: int = 6
     refine_iterations: int = 25
@@ -42,12 +51,12 @@ class FitSettings:
 
     # -- global search (particle swarm with Gauss-Newton steps) ----------------------------
     particles: int = 24
-    generations: int = 10
+    generations: int = 8
     #: Gauss-Newton steps each particle takes in each generation of the hybrid
     steps_per_generation: int = 2
     #: of the starting poses (about 240 orientation hypotheses x finger sets), aligned rigidly
     #: on half the search points, this many go on to a full alignment before the swarm
-    starts: int = 64
+    starts: int = 48
     #: the search measures data-to-model on this many of the subset's points
     search_points: int = 200
 
@@ -57,6 +66,13 @@ class FitSettings:
     #: ... or whose share of points farther than ``outlier_mm`` from the model exceeds this
     failure_outlier_share: float = 0.25
     outlier_mm: float = 15.0
+    #: ... or, in tracking, whose mean residual jumps to this many times the recent mean (and
+    #: above 4 mm): a sudden jump is a lost hand, a slow rise a hard pose
+    failure_jump: float = 3.0
+    #: the global search's pose replaces the tracked one if its energy is below this fraction
+    recovery_gain: float = 0.7
+    #: tracking tries each finger afresh when more than this share of points is that far
+    finger_check_share: float = 0.04
 
     # -- scale calibration -----------------------------------------------------------------
     scale_range: tuple[float, float] = (0.75, 1.3)
@@ -75,6 +91,10 @@ class FitSettings:
             value = getattr(self, f.name)
             if isinstance(value, int | float) and not isinstance(value, bool) and value < 0:
                 raise ValueError(f"fit setting {f.name} must not be negative, got {value}")
+        if self.image_stride < 1:
+            raise ValueError(
+                f"fit setting image_stride must be at least 1, got {self.image_stride}"
+            )
         if self.min_points < 4:
             raise ValueError(f"fit setting min_points must be at least 4, got {self.min_points}")
         lo, hi = self.scale_range

@@ -16,6 +16,7 @@ import numpy as np
 from handviz.fitting.calibration import calibrate_scale
 from handviz.fitting.frame import (
     build_energy,
+    finger_restarts,
     global_search,
     is_failure,
     make_result,
@@ -43,10 +44,12 @@ class Tracker:
         self.frames = 0
         self.recoveries = 0
         self._history: list[np.ndarray] = []
+        self._recent: float | None = None
 
     def reset(self) -> None:
         """Forget the previous poses (and the calibration): the next frame searches globally."""
         self._history = []
+        self._recent = None
         self.model = self.base_model
 
     @property
@@ -61,6 +64,7 @@ class Tracker:
             obs = observe(points, depth, s)
         except FitError:
             self._history = []  # the hand is lost: search anew when it is back
+            self._recent = None
             raise
         self.frames += 1
         if not self._history:
@@ -68,6 +72,13 @@ class Tracker:
         else:
             result = self._track(obs, started)
         self._history = (self._history + [result.theta])[-2:]
+        # the recent mean residual (all points, forearm at its cost), for the jump test
+        mean = float(
+            residual_stats(model_data(self.model), result.theta, obs.points, s.wrist_cut_mm)
+            .for_checks()
+            .mean()
+        )
+        self._recent = mean if self._recent is None else 0.7 * self._recent + 0.3 * mean
         return result
 
     def _first(self, points, depth, obs, started) -> FitResult:
@@ -94,21 +105,38 @@ class Tracker:
         data = model_data(self.model)
         previous = self._history[-1]
         before = self._history[-2] if len(self._history) > 1 else None
-        energy = build_energy(data, obs, s, previous, before)
+        energy = build_energy(
+            data, obs, s, previous, before, sample_stride=2, candidates=s.candidates
+        )
         res = gauss_newton(energy, previous[None], LOWER, UPPER, s.track_iterations, s.tolerance)
         theta, cost, iters = res.thetas[0], float(res.costs[0]), res.iterations
         converged = bool(res.converged[0])
         recovered = False
-        if is_failure(residual_stats(data, theta, obs.points, s.wrist_cut_mm), s):
+        dist = residual_stats(data, theta, obs.points, s.wrist_cut_mm)
+        if (dist.for_checks() > s.outlier_mm).mean() > s.finger_check_share:
+            # points the model leaves far away: often a finger left curled where it opened (or
+            # the reverse); try each finger afresh, a cheap partial recovery
+            plain = build_energy(data, obs, s)
+            fixed, more = finger_restarts(plain, theta, s)
+            iters += more
+            if plain.cost(fixed[None])[0] < plain.cost(theta[None])[0]:
+                theta = fixed
+                dist = residual_stats(data, theta, obs.points, s.wrist_cut_mm)
+        mean = float(dist.hand.mean())
+        jumped = self._recent is not None and mean > max(s.failure_jump * self._recent, 4.0)
+        if jumped or is_failure(dist, s):
             # lost: search globally (without the pull to the poses that failed), keep the better
             plain = build_energy(data, obs, s)
             found, found_cost, more, found_conv = global_search(
                 data, obs, s, extra_starts=np.stack([previous, theta])
             )
             iters += more
-            if found_cost < plain.cost(theta[None])[0]:
+            # a clear improvement only: a hard frame (a fist seen end-on) is not a lost hand,
+            # and an almost-as-good pose elsewhere is likelier a mirror image than the truth
+            if found_cost < s.recovery_gain * plain.cost(theta[None])[0]:
                 theta, cost, converged, recovered = found, found_cost, found_conv, True
                 self.recoveries += 1
+                dist = None
         return make_result(
             data,
             theta,
@@ -119,4 +147,5 @@ class Tracker:
             solver_converged=converged,
             energy=cost,
             recovered=recovered,
+            residuals=dist,
         )
