@@ -27,7 +27,9 @@ def register(subparsers) -> None:
         "file (JSON) per recording. Where a recording has ground truth, print the mean joint "
         "error (all joints, and fingertips alone).",
     )
-    p.add_argument("recordings", nargs="+", metavar="RECORDING", help="recording file or folder")
+    p.add_argument(
+        "recordings", nargs="+", metavar="RECORDING_OR_FOLDER", help="recording file or folder"
+    )
     p.add_argument(
         "--out",
         metavar="PATH",
@@ -49,8 +51,16 @@ def register(subparsers) -> None:
         metavar="N",
         help="parallel processes (default: one per recording, at most the number of CPUs)",
     )
+    p.add_argument(
+        "--sensor",
+        metavar="NAME",
+        help="camera of image folders without intrinsics.json (sr305, kinect_v1, nyu)",
+    )
     p.add_argument("--max-frames", type=int, default=None, metavar="N", help="fit the first N")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    from handviz.cluster.cli import add_options  # --engine, --resume, --chunk-frames, ...
+
+    add_options(p)
     p.set_defaults(func=run)
 
 
@@ -82,6 +92,11 @@ def _task(path: str, out: str, options: dict, queue, slot: int) -> dict:
     return content["summary"]
 
 
+def _error(path: str, exc: Exception) -> str:
+    text = str(exc)
+    return f"handviz fit: error: {text}" if path in text else f"handviz fit: error: {path}: {text}"
+
+
 def _report(path: str, out: Path, summary: dict) -> str:
     line = f"{path}: {summary['fitted']}/{summary['frames']} frames fitted"
     if "residual_mm" in summary:
@@ -97,7 +112,9 @@ def _report(path: str, out: Path, summary: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    recordings = list(args.recordings)
+    from handviz.cluster import cli as engines
+
+    recordings = engines.expand_recordings(list(args.recordings))  # a folder: its recordings
     for rec in recordings:
         if not Path(rec).exists():
             raise ValueError(f"recording {rec} does not exist")
@@ -105,13 +122,17 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
     if args.max_frames is not None and args.max_frames < 1:
         raise ValueError(f"--max-frames must be at least 1, got {args.max_frames}")
-    outs = output_paths(recordings, args.out)
+    folder_given = recordings != list(args.recordings)  # then --out is a folder
+    outs = output_paths(recordings, args.out + os.sep if args.out and folder_given else args.out)
     options = {
         "track": not args.no_track,
         "calibrate": args.calibrate,
         "settings": FitSettings(),
         "max_frames": args.max_frames,
+        "sensor": args.sensor,
     }
+    if engines.wants_engine(args):
+        return engines.run_engine(args, recordings, outs, options)
     jobs = args.jobs or min(len(recordings), os.cpu_count() or 1)
     bars = [
         tqdm(total=None, desc=Path(r).name, position=i, unit="frame", disable=args.quiet)
@@ -140,7 +161,7 @@ def _run_one(rec: str, out: Path, options: dict, bar, quiet: bool) -> int:
         content = fit_recording(rec, progress=progress, **options)
         write_fit_file(out, content)
     except (ValueError, OSError) as exc:
-        print(f"handviz fit: error: {rec}: {exc}", file=sys.stderr)
+        print(_error(rec, exc), file=sys.stderr)
         return 1
     tqdm.write(_report(rec, out, content["summary"]))
     return 0
@@ -170,7 +191,7 @@ def _run_parallel(recordings, outs, options, bars, jobs: int, quiet: bool) -> in
                     try:
                         summary = f.result()
                     except (ValueError, OSError) as exc:
-                        print(f"handviz fit: error: {recordings[i]}: {exc}", file=sys.stderr)
+                        print(_error(recordings[i], exc), file=sys.stderr)
                         failed += 1
                     else:
                         tqdm.write(_report(recordings[i], outs[i], summary))

@@ -61,18 +61,21 @@ def fit_recording(
     calibrate: bool = False,
     model: HandModel | None = None,
     max_frames: int | None = None,
+    sensor: str | None = None,
 ) -> dict:
     """Fit every frame of a recording; returns the content of its fit file.
 
     ``track``: each frame starts from the previous fit (with failure detection and recovery);
     otherwise every frame is searched on its own, from no initial pose. ``calibrate``: calibrate
     the hand's scale on the first frame. ``progress(done, total)`` is called after each frame.
+    ``sensor`` names the camera of an image folder without ``intrinsics.json`` (e.g. "sr305").
     """
-    from handviz.depth import open_recording, segment_hand
+    from handviz.depth.recordings import open_recording
+    from handviz.depth.segmentation import SegmentationError, segment_hand
 
     settings = settings or FitSettings()
     model = model or HandModel()
-    recording = open_recording(path)
+    recording = open_recording(path, sensor=sensor)
     total = len(recording) if max_frames is None else min(len(recording), max_frames)
     tracker = Tracker(model, settings, calibrate=calibrate) if track else None
     started = time.perf_counter()
@@ -88,7 +91,7 @@ def fit_recording(
                 result = tracker.update(segment.points, depth)
             else:
                 result = fit_frame(segment.points, model, depth=depth, settings=settings)
-        except FitError as exc:
+        except (FitError, SegmentationError) as exc:  # no hand in this frame
             frames.append({"index": index, "error": str(exc), "converged": False})
         else:
             entry = result.to_json(index)
