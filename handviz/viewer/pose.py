@@ -200,6 +200,8 @@ class PosePanel:
                 hint="Copy this as the body of POST /fk; paste a body here to apply it",
             )
             self.body.on_update(self._on_body_edit)
+            # typing goes through half-written JSON: its problems are a line here, not notices
+            self.body_status = gui.add_markdown("")
 
         store.subscribe(self._on_pose)
 
@@ -274,6 +276,7 @@ class PosePanel:
         try:
             theta = parse_pose_document(event.target.value)
         except ValueError as exc:
-            self._notify(event.client, "Pose JSON not applied", str(exc))
+            self.body_status.content = f"_Not applied: {exc}_"
             return
+        self.body_status.content = "_Applied._"
         self.store.set(theta, "text")

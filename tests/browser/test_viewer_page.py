@@ -242,3 +242,34 @@ def test_failing_source_and_bad_recording_show_notices(page, viewer):
     box.fill("33")
     box.press("Enter")
     assert wait_until(lambda: viewer.store.value("pip_R") == 33.0)
+
+
+def test_load_a_pose_file_and_paste_an_fk_body(page, viewer, tmp_path):
+    page.get_by_role("tab", name="Pose").click()
+    good = tmp_path / "pose.json"
+    good.write_text('{"theta": {"pip_I": 12.5, "mcp_x_L": 40, "x": 5, "z": -480}}')
+    with page.expect_file_chooser() as chooser:
+        page.get_by_role("button", name="Load pose (JSON)").click()
+    chooser.value.set_files(str(good))
+    assert wait_until(lambda: viewer.store.value("mcp_x_L") == 40.0)
+    assert viewer.store.value("pip_I") == 12.5 and viewer.store.value("z") == -480.0
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"theta": {"pip_I": 500}}')
+    with page.expect_file_chooser() as chooser:
+        page.get_by_role("button", name="Load pose (JSON)").click()
+    chooser.value.set_files(str(bad))
+    note = page.locator(".mantine-Notification-root", has_text="not loaded")
+    note.wait_for()
+    assert "pip_I" in note.inner_text() and "[0, 120]" in note.inner_text()
+    assert viewer.store.value("pip_I") == 12.5  # nothing changed
+    close_notification(page, "not loaded")
+    # the /fk body: shown for the current pose; a pasted body is applied
+    page.get_by_text("Pose as POST /fk body").click()
+    body = page.locator("textarea").first
+    body.wait_for()
+    assert '"mcp_x_L": 40.0' in body.input_value()
+    body.fill('{"theta": {"pip_R": 66}, "clamp": fal')  # half typed: said, not applied
+    page.get_by_text(re.compile("Not applied: not valid JSON")).wait_for()
+    body.fill('{"theta": {"pip_R": 66}, "clamp": false}')
+    assert wait_until(lambda: viewer.store.value("pip_R") == 66.0)
+    assert viewer.store.value("mcp_x_L") == 0.0  # a body is a whole pose: missing names are 0
