@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import threading
 from pathlib import Path
 
@@ -75,11 +76,15 @@ def run_serve(args: argparse.Namespace) -> int:
     for m in messages:
         print(f"note: {m}")
     print("Ctrl-C to stop.", flush=True)
+    stop = threading.Event()
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: stop.set())
     try:
-        threading.Event().wait()
+        while not stop.wait(0.5):  # a timeout, so Ctrl-C is seen at once
+            pass
     except KeyboardInterrupt:
         pass
     finally:
+        signal.signal(signal.SIGTERM, previous)
         if api is not None:
             api.stop()
         app.stop()

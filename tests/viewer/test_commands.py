@@ -86,3 +86,31 @@ def test_the_rest_service_runs_beside_the_viewer(tmp_path):
             assert messages[0].startswith(f"REST service not started (--api-port {taken})")
         finally:
             app.stop()
+
+
+def test_serve_prints_its_address_and_stops_cleanly_on_sigterm(tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    port = free_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "handviz", "serve", "--no-data", "--no-api", "--port", str(port)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        lines = []
+        for line in proc.stdout:
+            lines.append(line)
+            if line.startswith("Ctrl-C to stop"):
+                break
+        assert f"handviz viewer:  http://127.0.0.1:{port}\n" in lines
+        assert _get(f"http://127.0.0.1:{port}/")[0] == 200
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=15) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.stdout.close()
