@@ -135,7 +135,8 @@ class PrimitiveSet:
         trans = transforms[..., :3, 3]  # (..., K, 3)
         # R^T (p - t) for each primitive, written as row vectors: (p - t) R
         diff = points[..., :, None, :] - trans[..., None, :, :]  # (..., P, K, 3)
-        return np.einsum("...pki,...kij->...pkj", diff, rot)
+        # a batched matmul over primitives (K before P) is several times faster than einsum
+        return np.swapaxes(np.swapaxes(diff, -2, -3) @ rot, -2, -3)
 
     def signed_distances(
         self, points: np.ndarray, transforms: np.ndarray, gradient: bool = False

@@ -17,8 +17,8 @@ import numpy as np
 import viser
 
 from handviz.model import HandModel
-from handviz.model.distance import surface_distance
 from handviz.model.geometry import JOINT_NAMES
+from handviz.model.sdf import signed_distance
 from handviz.viewer.backends import Backends, discover
 from handviz.viewer.export import ExportPanel
 from handviz.viewer.fitting import (
@@ -335,7 +335,7 @@ class ViewerApp:
         if not self.fitting.colour.value or len(points) == 0:
             return None
         frames = self.model.forward(theta, clamp=True).frame_array
-        d = surface_distance(points.astype(np.float32), self.model.primitives(), frames)
+        d = signed_distance(points, self.model.primitives(), frames)
         self.fitting.distance_text.content = (
             f"median |distance| **{np.median(np.abs(d)):.1f} mm** over {len(d):,} points"
         )
