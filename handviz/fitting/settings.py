@@ -50,8 +50,8 @@ class FitSettings:
     tolerance: float = 1e-4
 
     # -- global search (particle swarm with Gauss-Newton steps) ----------------------------
-    particles: int = 24
-    generations: int = 8
+    particles: int = 32
+    generations: int = 6
     #: Gauss-Newton steps each particle takes in each generation of the hybrid
     steps_per_generation: int = 2
     #: of the starting poses (about 240 orientation hypotheses x finger sets), aligned rigidly
