@@ -71,7 +71,10 @@ class FitSettings:
     failure_jump: float = 3.0
     #: the global search's pose replaces the tracked one if its energy is below this fraction
     recovery_gain: float = 0.7
-    #: tracking tries each finger afresh when more than this share of points is that far
+    #: tracking tries each finger afresh when more than finger_check_share of the points are
+    #: farther than finger_check_mm from the model (a finger left curled where it opened
+    #: leaves its points near the next finger, not far)
+    finger_check_mm: float = 8.0
     finger_check_share: float = 0.04
 
     # -- scale calibration -----------------------------------------------------------------

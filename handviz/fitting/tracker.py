@@ -113,7 +113,7 @@ class Tracker:
         converged = bool(res.converged[0])
         recovered = False
         dist = residual_stats(data, theta, obs.points, s.wrist_cut_mm)
-        if (dist.for_checks() > s.outlier_mm).mean() > s.finger_check_share:
+        if (dist.for_checks() > s.finger_check_mm).mean() > s.finger_check_share:
             # points the model leaves far away: often a finger left curled where it opened (or
             # the reverse); try each finger afresh, a cheap partial recovery
             plain = build_energy(data, obs, s)
