@@ -239,6 +239,7 @@ def main() -> None:
     parser.add_argument("--only-real", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--pictures", type=Path, default=Path("/tmp/handviz-fit"))
     args = parser.parse_args()
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     model = HandModel()
     motions = ["open_to_fist", "pointing", "wrist_rotation"]
     n_frames, n_poses = (30, 10) if args.quick else (90, 50)

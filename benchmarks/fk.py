@@ -51,6 +51,7 @@ def main() -> None:
     rate = len(batch) / t_batch
 
     us = t_single * 1e6
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     print(f"forward (21-array)      {us:8.1f} us   goal < 50 us    ratio {us / 50:.2f}")
     print(f"forward (name mapping)  {t_mapping * 1e6:8.1f} us")
     print(
