@@ -226,6 +226,40 @@ def stream(app: ViewerApp, model: HandModel, seconds: float, browser: bool) -> d
     return out
 
 
+def demo_figures(seconds: float) -> dict | None:
+    """The bundled demo recording as the viewer plays it: segmentation, distance colours, and
+    tracking beside it (the real backends; None where they are not installed)."""
+    from handviz.viewer.app import demo_recordings
+    from handviz.viewer.backends import discover
+
+    backends = discover()
+    demos = demo_recordings()
+    if not (backends.segment_hand and demos):
+        return None
+    app = ViewerApp(backends=backends, port=free_port())
+    client = run_client("stream", app.url, str(seconds))
+    try:
+        app.player.loop = True
+        app.open_recording(demos[0])
+        time.sleep(1.5)
+        shown0, t0 = app.player.frames_shown, time.perf_counter()
+        time.sleep(seconds)
+        out = {"shown_per_s": (app.player.frames_shown - shown0) / (time.perf_counter() - t0)}
+        out.update(client_result(client))
+        if backends.has_fitting:
+            app.fitting.colour.value = False
+            app.fitting.track.value = True
+            time.sleep(6.0)  # the fitting process starts; the first frame is a global search
+            done0, drop0, t0 = app.fit_worker.completed, app.fit_worker.dropped, time.perf_counter()
+            time.sleep(seconds)
+            wall = time.perf_counter() - t0
+            out["tracked_per_s"] = (app.fit_worker.completed - done0) / wall
+            out["dropped_per_s"] = (app.fit_worker.dropped - drop0) / wall
+        return out
+    finally:
+        app.stop()
+
+
 def screenshot(path: Path, frame: int) -> None:
     """The README's picture: the demo recording's frame ``frame`` fitted, in headless Chromium."""
     from playwright.sync_api import sync_playwright
@@ -375,6 +409,18 @@ def main() -> None:
         if sv:
             print(f"  slider while streaming: server {percentiles(sv)}")
             print(f"                          round trip {percentiles(rt)}")
+        d = demo_figures(args.seconds)
+        if d is not None:
+            print("the demo recording (hand segmentation, points coloured by distance):")
+            print(
+                f"  shown         {d['shown_per_s']:6.1f} frames/s   (a 30 fps recording)   "
+                f"received {d['received_per_s']:.1f}/s by the client"
+            )
+            if "tracked_per_s" in d:
+                print(
+                    f"  tracking      {d['tracked_per_s']:6.1f} fits/s while playing (colours "
+                    f"off), {d['dropped_per_s']:.1f} frames/s skipped"
+                )
         if not args.no_browser and Path(CHROMIUM).exists():
             b = stream(app, model, args.seconds, browser=True)
             print("streaming into headless Chromium (software WebGL on the same 2 cores):")
