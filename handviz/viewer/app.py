@@ -171,13 +171,19 @@ class ViewerApp:
         if self.backends.fit_in_process:
             self.fit_runner = ProcessFitRunner(self.model)
             if self.backends.has_fitting:
-                threading.Thread(target=self.fit_runner.start, daemon=True).start()
+                threading.Thread(target=self._start_fitting, daemon=True).start()
         else:
             self.fit_runner = ThreadFitRunner(
                 self.backends.fit_frame, self.backends.tracker_factory, self.model
             )
         self.fit_worker = FitWorker(self.fit_runner, self._fit_done, self._fit_failed)
         self.server.on_client_connect(self._on_connect)
+
+    def _start_fitting(self) -> None:
+        try:
+            self.fit_runner.start()  # now, so the first fit does not wait for its imports
+        except RuntimeError:
+            pass  # stopped before it started
 
     # -- addresses and lifetime -----------------------------------------------------------
     @property

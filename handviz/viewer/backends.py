@@ -18,11 +18,10 @@ class Backends:
     """Callables of the other capabilities; ``None`` where that capability is not available."""
 
     # depth input: open_recording(path) -> Recording, open_source(name) -> FrameSource,
-    # segment_hand(frame) -> HandSegment, SourceError (the exception a failing source raises)
+    # segment_hand(frame) -> HandSegment
     open_recording: Callable[[str], Any] | None = None
     open_source: Callable[[str], Any] | None = None
     segment_hand: Callable[[Any], Any] | None = None
-    source_error: type[BaseException] | None = None
     # fitting: fit_frame(points, model, depth=None, init=None) -> FitResult; Tracker(model)
     fit_frame: Callable[..., Any] | None = None
     tracker_factory: Callable[[Any], Any] | None = None
@@ -70,7 +69,6 @@ def discover() -> Backends:
         sources, _ = _import("handviz.depth.sources")
         if sources is not None:
             b.open_source = getattr(sources, "open_source", None)
-            b.source_error = getattr(sources, "SourceError", None)
         segmentation, _ = _import("handviz.depth.segmentation")
         if segmentation is not None:
             b.segment_hand = getattr(segmentation, "segment_hand", None)

@@ -92,10 +92,13 @@ class ProcessFitRunner:
         self._lock = threading.Lock()
         self._proc: subprocess.Popen | None = None
         self._continuity = _TrackContinuity()
+        self._closed = False
 
     def start(self) -> None:
         """Start the process now (its imports take a second or two)."""
         with self._lock:
+            if self._closed:
+                raise RuntimeError("the viewer is stopping")
             if self._proc is not None and self._proc.poll() is None:
                 return
             self._proc = subprocess.Popen(
@@ -117,15 +120,17 @@ class ProcessFitRunner:
             write_message(proc.stdin, (job.kind, job.points, depth, job.init, reset))
             ok, payload = read_message(proc.stdout)
         except (EOFError, OSError) as exc:
-            self.close()  # the next fit starts a new process
+            self.close(final=False)  # the next fit starts a new process
             raise RuntimeError(f"the fitting process stopped ({exc})") from None
         if not ok:
             raise RuntimeError(payload)
         return payload
 
-    def close(self) -> None:
+    def close(self, final: bool = True) -> None:
+        """Stop the process; ``final``: for good (the viewer stops), else a fit restarts it."""
         with self._lock:
             proc, self._proc = self._proc, None
+            self._closed = self._closed or final
         if proc is None:
             return
         try:

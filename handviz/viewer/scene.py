@@ -10,7 +10,6 @@ with ``server.flush()`` (otherwise viser waits for its 1/60 s window).
 from __future__ import annotations
 
 import threading
-from collections.abc import Sequence
 
 import numpy as np
 import trimesh
@@ -333,9 +332,3 @@ class SceneDrawing:
         with self.lock:
             self.cloud.point_size = float(size)
             self.server.flush()
-
-
-def frame_line_points(points: Sequence[np.ndarray]) -> np.ndarray:
-    """Consecutive points as line segments (N-1, 2, 3)."""
-    p = np.asarray(points, dtype=float)
-    return np.stack([p[:-1], p[1:]], axis=1)

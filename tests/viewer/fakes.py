@@ -163,7 +163,6 @@ def fake_backends(model: HandModel, recording=None, fitter=None, source=None) ->
         b.open_recording = open_recording
     if source is not None:
         b.open_source = lambda name: source
-        b.source_error = FakeSourceError
     if fitter is not None:
         b.fit_frame = fitter
     b.missing = {"api": "REST service: not wired in this test"}

@@ -149,3 +149,30 @@ def test_the_fitting_process_fits_and_reports_bad_input(model):
         assert runner(FitJob("fit", 2, np.asarray(pts), None, init)).residual_median_mm < 2.0
     finally:
         runner.close()
+
+
+def test_a_fitting_process_that_dies_is_reported_and_started_again(model):
+    pytest.importorskip("handviz.fitting")
+    import threading
+
+    from handviz.viewer.fitting import ProcessFitRunner
+
+    theta = np.zeros(21)
+    theta[:3] = (0.0, -50.0, -450.0)
+    pts, _ = trimesh.sample.sample_surface(model.mesh(theta), 1500, seed=3)
+    runner = ProcessFitRunner(model)
+    try:
+        runner.start()
+        proc = runner._proc
+        killer = threading.Timer(0.3, proc.kill)  # dies in the middle of a global search
+        killer.start()
+        with pytest.raises(RuntimeError, match="fitting process stopped"):
+            runner(FitJob("fit", 0, np.asarray(pts), None, None))
+        killer.join()
+        # the next fit gets a new process, which answers
+        assert runner(FitJob("fit", 1, np.asarray(pts), None, theta)).residual_median_mm < 2.0
+        assert runner._proc is not proc
+    finally:
+        runner.close()
+    with pytest.raises(RuntimeError, match="stopping"):
+        runner.start()  # closed for good
