@@ -164,7 +164,8 @@ def describe_step(segment: str, point_name: str, steps: list[Step], applied: int
     if step.factor is not None:
         lines += ["", f"**{step.factor.name}** (current factor):", _matrix_text(step.factor.matrix)]
     applied_names = " ".join(f.name for f in chain[n - applied :]) or "I"
-    lines += ["", f"Product applied so far, {applied_names}:", _matrix_text(step.partial)]
+    whole = " (all of them: the segment's world frame)" if applied == n else ""
+    lines += ["", f"Product applied so far, {applied_names}{whole}:", _matrix_text(step.partial)]
     return "\n".join(lines)
 
 
@@ -408,25 +409,21 @@ class TeachingPanel:
         self.server.flush()
 
     def _draw_frames(self, step: Step) -> None:
+        """For a rotation: the frame it turns about, at the origin of the point's coordinates,
+        and the same joint frame in the posed hand, each with the rotation axis drawn."""
         f = step.factor
-        if f is None:
+        if f is None or f.kind != "rotation":
             for node in (self.origin_frame, self.posed_frame, self.axis_node):
                 node.visible = False
-            self.origin_label.text = ""
-            self.posed_label.text = ""
             return
         self.origin_frame.position = (0.0, 0.0, 0.0)
-        self.origin_label.text = f"{f.name}: {f.joint} frame (now at the origin)"
+        self.origin_label.text = f"{f.name} = {f.formula}: {f.axis} axis of the {f.joint} frame"
         world = step.frame_in_world
         self.posed_frame.wxyz = wxyz_from_matrices(world[None, :3, :3])[0]
         self.posed_frame.position = world[:3, 3]
         self.posed_label.text = f"{f.joint} frame in the posed hand"
-        if f.kind == "rotation":
-            axis = np.eye(3)["xyz".index(f.axis)]
-            near = np.stack([-70 * axis, 70 * axis])
-            far = (world[:3, :3] @ near.T).T * 0.7 + world[:3, 3]
-            self.axis_node.points = np.stack([near, far]).astype(np.float32)
-            self.axis_node.colors = np.tile(np.array(AXIS_COLOURS[f.axis], np.uint8), (2, 2, 1))
-            self.axis_node.visible = True
-        else:
-            self.axis_node.visible = False
+        axis = np.eye(3)["xyz".index(f.axis)]
+        near = np.stack([-70 * axis, 70 * axis])
+        far = (world[:3, :3] @ (0.7 * near).T).T + world[:3, 3]
+        self.axis_node.points = np.stack([near, far]).astype(np.float32)
+        self.axis_node.colors = np.tile(np.array(AXIS_COLOURS[f.axis], np.uint8), (2, 2, 1))

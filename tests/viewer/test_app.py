@@ -142,3 +142,30 @@ def test_exports_load_back(model):
         np.testing.assert_allclose(mesh.bounds, model.mesh(theta).bounds, atol=1e-3)
     name, data = export_bytes(model, theta, "json")
     np.testing.assert_array_equal(parse_pose_document(data), theta)
+
+
+def test_teaching_overlay_follows_the_steps(make_app, model):
+    app = make_app(Backends())
+    app.store.set_values({"pip_I": 50.0, "mcp_x_I": 20.0, "x": 30.0, "pitch": 15.0}, "test")
+    assert app._teach_runner.idle(5)
+    t = app.teaching
+    assert not t.segment_node.visible  # off until the student uses it
+    t.show.value = True
+    t.step.value = 2  # I_middle: P1, then P2 = Rx(pip_I)
+    steps = t.steps
+    np.testing.assert_allclose(t.segment_node.position, steps[2].partial[:3, 3], atol=1e-6)
+    assert t.origin_frame.visible and t.posed_frame.visible
+    # the PIP frame in the posed hand: at the posed PIP joint
+    pip = model.forward(app.store.theta).joints["I_pip"]
+    np.testing.assert_allclose(t.posed_frame.position, pip, atol=1e-6)
+    np.testing.assert_allclose(t.axis_node.points[0], [[-70, 0, 0], [70, 0, 0]], atol=1e-6)
+    # the point markers: the applied steps' points
+    np.testing.assert_allclose(t.markers.batched_positions[2], steps[2].point, atol=1e-4)
+    assert "Step 2: **P2 = Rx(pip_I)**" in t.text.content
+    t.step.value = 3  # P3 = Tr(0, Ln, 0): a translation, no frame to turn about
+    assert not t.origin_frame.visible and not t.posed_frame.visible
+    t.step.value = len(steps) - 1
+    np.testing.assert_allclose(
+        t.segment_node.position, model.forward(app.store.theta).frames["I_middle"][:3, 3], atol=1e-6
+    )
+    assert "the segment's world frame" in t.text.content
