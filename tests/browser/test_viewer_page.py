@@ -258,11 +258,11 @@ def test_load_a_pose_file_and_paste_an_fk_body(page, viewer, tmp_path):
     with page.expect_file_chooser() as chooser:
         page.get_by_role("button", name="Load pose (JSON)").click()
     chooser.value.set_files(str(bad))
-    note = page.locator(".mantine-Notification-root", has_text="not loaded")
+    note = page.locator(".mantine-Notification-root", has_text="Pose file 'bad.json' not loaded")
     note.wait_for()
     assert "pip_I" in note.inner_text() and "[0, 120]" in note.inner_text()
     assert viewer.store.value("pip_I") == 12.5  # nothing changed
-    close_notification(page, "not loaded")
+    close_notification(page, "Pose file 'bad.json' not loaded")
     # the /fk body: shown for the current pose; a pasted body is applied
     page.get_by_text("Pose as POST /fk body").click()
     body = page.locator("textarea").first
