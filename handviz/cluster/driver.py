@@ -15,7 +15,7 @@ from pathlib import Path
 
 from handviz.cluster.chunks import Chunk, needs_repair, plan_chunks, stitch
 from handviz.cluster.task import ChunkResult, open_frames
-from handviz.fitting.recording import FILE_VERSION, _summary, write_fit_file
+from handviz.fitting.recording import FILE_VERSION, summarize, write_fit_file
 from handviz.fitting.settings import FitSettings
 
 #: times a chunk is submitted again after its worker process died (local engine; Dask retries
@@ -252,7 +252,7 @@ class _Run:
             entries = [f.entry() for f in frames]
             fits = [f.fit for f in frames if f.fit is not None]
             errors = [f.joint_error_mm for f in frames if f.joint_error_mm is not None]
-            summary = _summary(
+            summary = summarize(
                 outcome.recording,
                 entries,
                 fits,

@@ -14,8 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from handviz.fitting.frame import fit_frame
-from handviz.fitting.recording import FINGERTIPS, SegmentedDepth, _ground_truth
+from handviz.fitting.recording import FINGERTIPS, fit_depth_frame, ground_truth
 from handviz.fitting.results import FitError, FitResult
 from handviz.fitting.settings import FitSettings
 from handviz.fitting.tracker import Tracker
@@ -80,7 +79,7 @@ def fit_chunk(
 
     ``initial``: the pose of frame ``start - 1`` to track on from (no global fit first).
     """
-    from handviz.depth.segmentation import SegmentationError, segment_hand
+    from handviz.depth.segmentation import SegmentationError
 
     if not 0 <= start < stop:
         raise ValueError(f"chunk [{start}, {stop}) of {path} is empty or negative")
@@ -97,16 +96,11 @@ def fit_chunk(
     for index in range(start, stop):
         frame = recording[index]
         try:
-            segment = segment_hand(frame)
-            depth = SegmentedDepth(segment.depth, segment.mask, frame.intrinsics)
-            if tracker is not None:
-                result = tracker.update(segment.points, depth)
-            else:
-                result = fit_frame(segment.points, model, depth=depth, settings=settings)
+            result = fit_depth_frame(frame, model, tracker, settings)
         except (FitError, SegmentationError) as exc:  # no hand in this frame
             frames.append(FrameFit(index, error=str(exc)))
         else:
-            truth = _ground_truth(recording, frame, index)
+            truth = ground_truth(recording, frame, index)
             err = None
             if truth is not None:
                 err = np.linalg.norm(result.joints - model.forward_batch(truth[None])[0], axis=1)

@@ -43,7 +43,24 @@ class SegmentedDepth:
     intrinsics: object
 
 
-def _ground_truth(recording, frame, index: int) -> np.ndarray | None:
+def fit_depth_frame(
+    frame, model: HandModel, tracker: Tracker | None, settings: FitSettings | None = None
+) -> FitResult:
+    """Segment one depth frame and fit it: by the tracker when tracking, else from no pose.
+
+    Raises FitError or SegmentationError when the frame holds no hand to fit.
+    """
+    from handviz.depth.segmentation import segment_hand
+
+    segment = segment_hand(frame)
+    depth = SegmentedDepth(segment.depth, segment.mask, frame.intrinsics)
+    if tracker is not None:
+        return tracker.update(segment.points, depth)
+    return fit_frame(segment.points, model, depth=depth, settings=settings)
+
+
+def ground_truth(recording, frame, index: int) -> np.ndarray | None:
+    """The recording's ground-truth pose of a frame, or None."""
     theta = getattr(frame, "theta", None)
     if theta is None:
         all_theta = getattr(recording, "theta", None)
@@ -71,7 +88,7 @@ def fit_recording(
     ``sensor`` names the camera of an image folder without ``intrinsics.json`` (e.g. "sr305").
     """
     from handviz.depth.recordings import open_recording
-    from handviz.depth.segmentation import SegmentationError, segment_hand
+    from handviz.depth.segmentation import SegmentationError
 
     settings = settings or FitSettings()
     model = model or HandModel()
@@ -85,17 +102,12 @@ def fit_recording(
     for index in range(total):
         frame = recording[index]
         try:
-            segment = segment_hand(frame)
-            depth = SegmentedDepth(segment.depth, segment.mask, frame.intrinsics)
-            if tracker is not None:
-                result = tracker.update(segment.points, depth)
-            else:
-                result = fit_frame(segment.points, model, depth=depth, settings=settings)
+            result = fit_depth_frame(frame, model, tracker, settings)
         except (FitError, SegmentationError) as exc:  # no hand in this frame
             frames.append({"index": index, "error": str(exc), "converged": False})
         else:
             entry = result.to_json(index)
-            truth = _ground_truth(recording, frame, index)
+            truth = ground_truth(recording, frame, index)
             if truth is not None:
                 err = np.linalg.norm(result.joints - model.forward_batch(truth[None])[0], axis=1)
                 entry["joint_error_mm"] = {
@@ -107,11 +119,11 @@ def fit_recording(
             results.append(result)
         if progress is not None:
             progress(index + 1, total)
-    summary = _summary(path, frames, results, errors, track, calibrate, settings, started)
+    summary = summarize(path, frames, results, errors, track, calibrate, settings, started)
     return {"version": FILE_VERSION, "frames": frames, "summary": summary}
 
 
-def _summary(path, frames, results, errors, track, calibrate, settings, started) -> dict:
+def summarize(path, frames, results, errors, track, calibrate, settings, started) -> dict:
     fitted = len(results)
     out: dict = {
         "recording": str(path),
