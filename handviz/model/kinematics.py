@@ -81,7 +81,7 @@ def translation(v: np.ndarray) -> np.ndarray:
     v = np.asarray(v, dtype=float)
     m = np.zeros(v.shape[:-1] + (4, 4))
     m[..., 0, 0] = m[..., 1, 1] = m[..., 2, 2] = m[..., 3, 3] = 1.0
-    m[..., :3, 3] = v
+    m[..., :3, 3] = v + 0.0  # + 0.0 turns -0.0 (from -j with j_z = 0) into 0.0 for display
     return m
 
 
