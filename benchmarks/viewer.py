@@ -25,12 +25,12 @@ The README's pictures: python benchmarks/viewer.py --screenshot web_assets/img/v
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import socket
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -43,20 +43,9 @@ from viser import _messages  # noqa: E402
 from handviz import HandModel  # noqa: E402
 from handviz.viewer.app import ViewerApp  # noqa: E402
 from handviz.viewer.backends import Backends  # noqa: E402
+from handviz.viewer.browser import CHROMIUM, chromium  # noqa: E402
 from handviz.viewer.playback import RecordingFeed  # noqa: E402
 from handviz.viewer.probe import Probe  # noqa: E402
-
-CHROMIUM = "/usr/bin/chromium"
-ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 
 
 def free_port() -> int:
@@ -172,18 +161,14 @@ def stream(app: ViewerApp, model: HandModel, seconds: float, browser: bool) -> d
     app.max_points.value = 20_000
     app.fitting.colour.value = False  # the figure is the stream itself
     out: dict = {}
-    ctx = pw = page = None
+    page = None
+    browser_stack = contextlib.ExitStack()  # Chromium, then Playwright, closed at the end
     if browser:
         from playwright.sync_api import sync_playwright
 
         pw = sync_playwright().start()
-        ctx = pw.chromium.launch_persistent_context(
-            tempfile.mkdtemp(prefix="handviz-bench-"),
-            executable_path=CHROMIUM,
-            headless=True,
-            args=ARGS,
-            viewport={"width": 800, "height": 600},
-        )
+        browser_stack.callback(pw.stop)
+        ctx = browser_stack.enter_context(chromium(pw, {"width": 800, "height": 600}))
         page = ctx.new_page()
         page.goto(app.url)
         page.wait_for_function(
@@ -220,8 +205,7 @@ def stream(app: ViewerApp, model: HandModel, seconds: float, browser: bool) -> d
         seen1 = page.evaluate("() => [window.__cloudUpdates, window.__ticks]")
         out["rendered_per_s"] = (seen1[0] - seen0[0]) / wall
         out["page_fps"] = (seen1[1] - seen0[1]) / wall
-        ctx.close()
-        pw.stop()
+    browser_stack.close()
     app.player.unload()
     return out
 
@@ -291,14 +275,7 @@ def screenshot(path: Path, frame: int) -> None:
         # the panel covers the right third: aim a little right of the middle of what is seen
         app.server.initial_camera.position = position + np.array([110.0, 0.0, 0.0])
         app.server.initial_camera.look_at = look_at + np.array([110.0, 0.0, 0.0])
-        with sync_playwright() as pw:
-            ctx = pw.chromium.launch_persistent_context(
-                tempfile.mkdtemp(prefix="handviz-shot-"),
-                executable_path=CHROMIUM,
-                headless=True,
-                args=ARGS,
-                viewport={"width": 1280, "height": 760},
-            )
+        with sync_playwright() as pw, chromium(pw, {"width": 1280, "height": 760}) as ctx:
             page = ctx.new_page()
             page.goto(app.url)
             page.wait_for_function(
@@ -312,7 +289,6 @@ def screenshot(path: Path, frame: int) -> None:
             page.get_by_role("tab", name="Fit").click()
             page.wait_for_timeout(4000)  # software WebGL: let it draw a few frames
             page.screenshot(path=str(path))
-            ctx.close()
         print(f"wrote {path}")
     finally:
         app.stop()
@@ -332,14 +308,7 @@ def teaching_screenshot(path: Path) -> None:
         position, look_at = camera_view_of(app.teaching.view_points(), margin=0.75)
         app.server.initial_camera.position = position + np.array([70.0, 0.0, 0.0])
         app.server.initial_camera.look_at = look_at + np.array([70.0, 0.0, 0.0])
-        with sync_playwright() as pw:
-            ctx = pw.chromium.launch_persistent_context(
-                tempfile.mkdtemp(prefix="handviz-shot-"),
-                executable_path=CHROMIUM,
-                headless=True,
-                args=ARGS,
-                viewport={"width": 1280, "height": 860},
-            )
+        with sync_playwright() as pw, chromium(pw, {"width": 1280, "height": 860}) as ctx:
             page = ctx.new_page()
             page.goto(app.url)
             page.wait_for_function(
@@ -354,7 +323,6 @@ def teaching_screenshot(path: Path) -> None:
             page.get_by_role("tab", name="Teach").click()
             page.wait_for_timeout(4000)
             page.screenshot(path=str(path))
-            ctx.close()
         print(f"wrote {path}")
     finally:
         app.stop()

@@ -2,24 +2,19 @@
 
 from __future__ import annotations
 
-import os
-import shutil
-
 import pytest
 
-pytestmark = pytest.mark.browser
+from handviz.viewer.browser import CHROMIUM, chromium
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+pytestmark = pytest.mark.browser
 
 
 @pytest.fixture(scope="module")
 def page():
     sync_api = pytest.importorskip("playwright.sync_api")
-    if not os.path.exists(CHROMIUM):
+    if not CHROMIUM.exists():
         pytest.skip("no Chromium (scripts/ensure-chromium.sh installs it)")
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
-        context = browser.new_context(viewport={"width": 1200, "height": 900})
+    with sync_api.sync_playwright() as p, chromium(p, {"width": 1200, "height": 900}) as context:
         # no request may leave the machine: everything the pages need comes from the service
         outside: list[str] = []
 
@@ -35,7 +30,6 @@ def page():
         pg = context.new_page()
         pg.outside_requests = outside
         yield pg
-        browser.close()
 
 
 def test_form_computes_the_joints(page, live_server, model):

@@ -6,24 +6,12 @@ Software WebGL renders a few frames a second here, so the pages are small and th
 from __future__ import annotations
 
 import re
-import shutil
-import tempfile
 import time
-from pathlib import Path
 
 import pytest
 
-CHROMIUM = Path("/usr/bin/chromium")
-ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
+from handviz.viewer.browser import CHROMIUM, chromium
+
 HAND_RECEIVED = (
     "() => window.__viserMutable && window.__viserMutable.nodeRefFromName['/hand/cylinders']"
 )
@@ -41,20 +29,12 @@ def browser_context():
     playwright_api = pytest.importorskip("playwright.sync_api")
     if not CHROMIUM.exists():
         pytest.skip("browser tests need /usr/bin/chromium (scripts/ensure-chromium.sh)")
-    profile = tempfile.mkdtemp(prefix="handviz-chromium-")
-    with playwright_api.sync_playwright() as p:
-        context = p.chromium.launch_persistent_context(
-            profile,
-            executable_path=str(CHROMIUM),
-            headless=True,
-            args=ARGS,
-            viewport=VIEWPORT,
-            accept_downloads=True,
-        )
+    with (
+        playwright_api.sync_playwright() as p,
+        chromium(p, VIEWPORT, accept_downloads=True) as context,
+    ):
         context.set_default_timeout(20_000)
         yield context
-        context.close()
-    shutil.rmtree(profile, ignore_errors=True)
 
 
 def open_viewer(context, url: str, viewport: dict | None = None, scene: bool = True):
