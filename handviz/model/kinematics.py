@@ -17,8 +17,8 @@ Three paths compute it:
 - :func:`factor_chain` lists one segment's factors with their numbers (for teaching views);
 - :func:`segment_frames` multiplies the same factors, batched over poses and fingers;
 - :func:`joint_positions` is the batch path for joint positions: the same products with the
-  translations and the x/z rotations multiplied out by hand, so a million poses take a fraction
-  of a second. The tests hold all three equal.
+  translations and the x/z rotations multiplied out by hand, in one compiled loop, so a million
+  poses take well under a second. The tests hold all three equal.
 """
 
 from __future__ import annotations
@@ -202,6 +202,7 @@ _MCP_X = np.array([INDEX[f"mcp_x_{f}"] for f in FINGERS])
 _MCP_Z = np.array([INDEX[f"mcp_z_{f}"] for f in FINGERS])
 _THIRD = np.array([INDEX[_third_parameter(f)] for f in FINGERS])
 _YAW, _PITCH, _ROLL = INDEX["yaw"], INDEX["pitch"], INDEX["roll"]
+_YAW_PITCH_ROLL = np.array([_YAW, _PITCH, _ROLL])
 
 
 @dataclass(frozen=True)
@@ -245,23 +246,6 @@ def chain_constants(geometry: HandGeometry) -> _ChainConstants:
         rest_joints_h=np.concatenate([rest_joints, np.ones((20, 1))], axis=1)[:, :, None],
         centres=np.concatenate([j, m, q]),
     )
-
-
-def palm_rotation(c: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Ry(pitch) Rx(yaw) Rz(roll) from cos and sin of the (N, 21) pose angles: (N, 3, 3)."""
-    cy, sy, cp, sp = c[:, _YAW], s[:, _YAW], c[:, _PITCH], s[:, _PITCH]
-    cr, sr = c[:, _ROLL], s[:, _ROLL]
-    rg = np.empty((c.shape[0], 3, 3))
-    rg[:, 0, 0] = cp * cr + sp * sy * sr
-    rg[:, 0, 1] = -cp * sr + sp * sy * cr
-    rg[:, 0, 2] = sp * cy
-    rg[:, 1, 0] = cy * sr
-    rg[:, 1, 1] = cy * cr
-    rg[:, 1, 2] = -sy
-    rg[:, 2, 0] = -sp * cr + cp * sy * sr
-    rg[:, 2, 1] = sp * sr + cp * sy * cr
-    rg[:, 2, 2] = cp * cy
-    return rg
 
 
 # The 22 elementary rotations of the seed's products, in one stack: T5 Ry(pitch), T6 Rx(yaw),
@@ -346,63 +330,20 @@ def joints_from_frames(frames: np.ndarray, k: _ChainConstants) -> np.ndarray:
     return (frames[:, k.joint_segment, :3] @ k.rest_joints_h)[..., 0]
 
 
-_CHUNK = 2048
-
-
 def joint_positions(thetas: np.ndarray, k: _ChainConstants) -> np.ndarray:
     """The batch path: joint positions (N, 20, 3) of (N, 21) poses, in ``JOINT_NAMES`` order.
 
-    The seed's products multiplied out. In the MCP's rotated frame R1 = Rx(mcp_x) Rz(mcp_z), a
-    finger's joints sit at (0, vy, vz) with vy, vz sums of the phalanx lengths times cosines and
-    sines of the accumulated PIP and DIP flexion; R1 maps (0, vy, vz) to vy*R1[:, 1] + vz*R1[:, 2].
-    Computed component-major on chunks of poses so the temporaries stay in cache.
+    The seed's products multiplied out. Because a finger's joints lie on one line parallel to y,
+    in the MCP's rotated frame R1 = Rx(mcp_x) Rz(mcp_z) they sit at (0, vy, vz), with vy, vz
+    sums of the phalanx lengths times cosines and sines of the accumulated PIP and DIP flexion;
+    the world position is then G (j + vy R1[:, 1] + vz R1[:, 2]) + (x, y, z). One compiled loop
+    over the poses (:mod:`handviz.model.joint_kernel`).
     """
-    n = thetas.shape[0]
-    out = np.empty((n, 20, 3))
-    for start in range(0, n, _CHUNK):
-        chunk = thetas[start : start + _CHUNK]
-        out[start : start + len(chunk)] = _joint_chunk(chunk, k).transpose(2, 1, 0)
+    from handviz.model.joint_kernel import joint_loop  # numba: loaded on first use
+
+    thetas = np.ascontiguousarray(thetas, dtype=np.float64)
+    out = np.empty((thetas.shape[0], 20, 3))
+    joint_loop(
+        thetas, _MCP_X, _MCP_Z, _THIRD, _YAW_PITCH_ROLL, k.j, k.lengths, 1.0 + DIP_PER_PIP, out
+    )
     return out
-
-
-def _joint_chunk(thetas: np.ndarray, k: _ChainConstants) -> np.ndarray:
-    """(3, 20, n) joint positions of a chunk of poses (component, joint, pose)."""
-    n = thetas.shape[0]
-    r = np.deg2rad(thetas.T)  # (21, n), rows contiguous
-    c, s = np.empty_like(r), np.empty_like(r)
-    np.cos(r[3:], out=c[3:])  # angles only: float64 cos and sin dominate the cost
-    np.sin(r[3:], out=s[3:])
-    rg = palm_rotation(c.T, s.T)  # (n, 3, 3)
-    rg = np.ascontiguousarray(rg.transpose(1, 2, 0))  # (3, 3, n)
-    ca, sa, cb, sb = c[_MCP_X], s[_MCP_X], c[_MCP_Z], s[_MCP_Z]  # (5, n)
-    p = r[_THIRD]
-    pd = p.copy()
-    pd[1:] *= 1.0 + DIP_PER_PIP  # pip + dip; the thumb has no third phalanx (length 0)
-    l1, l2, l3 = (k.lengths[:, i, None] for i in range(3))
-    vy = np.empty((5, 3, n))
-    vz = np.empty((5, 3, n))
-    vy[:, 0] = l1
-    vz[:, 0] = 0.0
-    vy[:, 1] = l1 + l2 * c[_THIRD]
-    vz[:, 1] = l2 * s[_THIRD]
-    vy[:, 2] = vy[:, 1] + l3 * np.cos(pd)
-    vz[:, 2] = vz[:, 1] + l3 * np.sin(pd)
-    local = np.empty((3, 5, 4, n))  # component, finger, joint, pose
-    local[:, :, 0] = k.j.T[:, :, None]
-    jx, jy, jz = (k.j[:, i, None, None] for i in range(3))
-    local[0, :, 1:] = jx - vy * sb[:, None]
-    local[1, :, 1:] = jy + vy * (ca * cb)[:, None] - vz * sa[:, None]
-    local[2, :, 1:] = jz + vy * (sa * cb)[:, None] + vz * ca[:, None]
-    pts = np.empty((3, 20, n))
-    pts[:, 0] = 0.0
-    pts[:, 1:4] = local[:, 0, :3]
-    pts[:, 4:] = local[:, 1:].reshape(3, 16, n)
-    world = np.empty((3, 20, n))
-    tmp = np.empty((20, n))
-    for i in range(3):
-        w = world[i]
-        np.multiply(rg[i, 0], pts[0], out=w)
-        w += np.multiply(rg[i, 1], pts[1], out=tmp)
-        w += np.multiply(rg[i, 2], pts[2], out=tmp)
-        w += thetas[:, i]
-    return world

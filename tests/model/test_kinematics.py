@@ -80,11 +80,16 @@ def test_batch_equals_single(model):
             np.testing.assert_allclose(pose.joints[name], batch[i, k], atol=1e-9)
 
 
-def test_batch_larger_than_a_chunk(model):
-    thetas = random_poses(K._CHUNK * 2 + 17, 4)
-    batch = model.forward_batch(thetas)
-    frames = model.frames_batch(thetas)
-    np.testing.assert_allclose(batch, K.joints_from_frames(frames, model._k), atol=1e-9)
+def test_batch_of_strided_poses_on_a_scaled_hand_equals_the_frames_path(model):
+    # a non-contiguous view of many poses, and other bone lengths than the default ones
+    wide = np.zeros((5000, 42))
+    wide[:, ::2] = random_poses(5000, 4)
+    thetas = wide[:, ::2]
+    scaled = model.with_scale(1.17)
+    batch = scaled.forward_batch(thetas)
+    frames = scaled.frames_batch(thetas)
+    np.testing.assert_allclose(batch, K.joints_from_frames(frames, scaled._k), atol=1e-9)
+    assert not np.allclose(batch, model.forward_batch(thetas), atol=1.0)
 
 
 def test_rest_pose_is_identity(model):
