@@ -4,7 +4,7 @@ Goals (issue 3): at least 2,000 requests/s for single-pose POST /fk at 64 concur
 with zero errors and p99 under 100 ms; a single request under 2 ms at p50 with one connection;
 POST /fk/batch of 10,000 poses in under 100 ms.
 
-The server is the real command (`handviz api`, uvicorn with uvloop and httptools, no access log)
+The server is the real command (`handviz api`, uvicorn with asyncio and httptools, no access log)
 in its own process. The load comes from wrk where it is installed (Debian's `wrk`), otherwise
 from a small asyncio HTTP/1.1 client here; both keep their connections alive. Load generator and
 server share this machine's cores, so the figures are a lower bound for the server alone.

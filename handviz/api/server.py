@@ -16,6 +16,11 @@ from dataclasses import dataclass, field
 import uvicorn
 
 _START_TIMEOUT_S = 15.0
+# Python's own asyncio loop, not uvloop (uvicorn's choice when it is installed): saturated by 64
+# connections, uvloop served some connections late while others went round again, 350 to 950 ms
+# at worst against 60 to 100 ms for asyncio at the same throughput (benchmarks/api.py).
+_LOOP = "asyncio"
+_HTTP = "httptools"
 
 
 class PortInUseError(OSError):
@@ -104,7 +109,13 @@ def start_in_thread(
     sock = bind_socket(host, port)
     real_port = sock.getsockname()[1]
     config = uvicorn.Config(
-        app, log_level=log_level, access_log=access_log, lifespan="on", timeout_graceful_shutdown=5
+        app,
+        loop=_LOOP,
+        http=_HTTP,
+        log_level=log_level,
+        access_log=access_log,
+        lifespan="on",
+        timeout_graceful_shutdown=5,
     )
     server = uvicorn.Server(config)  # it leaves signals alone outside the main thread
     failure: list[BaseException] = []
@@ -147,6 +158,8 @@ def serve(
         app_or_factory,
         factory=factory,
         workers=workers,
+        loop=_LOOP,
+        http=_HTTP,
         log_level="info",
         access_log=access_log,
         timeout_graceful_shutdown=5,
