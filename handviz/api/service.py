@@ -44,6 +44,7 @@ from handviz.model import PARAMETERS, HandModel
 from handviz.model.geometry import JOINT_NAMES, SEGMENT_NAMES
 from handviz.model.mesh import MESH_FORMATS, export_mesh
 from handviz.model.parameters import DIP_PER_PIP, PARAMETER_NAMES, prepare_thetas
+from handviz.resources import resource_dir
 
 log = logging.getLogger("handviz.api")
 
@@ -52,11 +53,8 @@ DEFAULT_MAX_BATCH = 10_000
 #: Room for one JSON number of a pose (sign, 17 digits, exponent, separator), generously.
 _BYTES_PER_NUMBER = 32
 
-#: The static files: web_assets/ beside the package in a source checkout or editable install;
-#: HANDVIZ_WEB_ASSETS points elsewhere (e.g. a deployment that copied them).
-WEB_ASSETS = Path(
-    os.environ.get("HANDVIZ_WEB_ASSETS", Path(__file__).resolve().parents[2] / "web_assets")
-)
+#: The static files (web_assets/: the checkout's, or a wheel's copy; HANDVIZ_WEB_ASSETS overrides).
+WEB_ASSETS = resource_dir("web_assets")
 
 _ERRORS = {
     400: {"model": schemas.ErrorResponse, "description": "the body is not valid JSON"},

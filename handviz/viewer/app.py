@@ -19,6 +19,7 @@ import viser
 from handviz.model import HandModel
 from handviz.model.geometry import JOINT_NAMES
 from handviz.model.sdf import signed_distance
+from handviz.resources import resource_dir
 from handviz.viewer.backends import Backends, discover
 from handviz.viewer.export import ExportPanel
 from handviz.viewer.fitting import (
@@ -45,7 +46,7 @@ from handviz.viewer.scene import SceneDrawing, distance_colours
 from handviz.viewer.state import LatestRunner, PoseStore
 from handviz.viewer.teaching import TeachingPanel
 
-DEMO_DIR = Path(__file__).resolve().parents[2] / "demo_data"
+DEMO_DIR = resource_dir("demo_data")  # the checkout's, or a wheel's copy
 _TIPS = [i for i, n in enumerate(JOINT_NAMES) if n.endswith("_tip")]
 
 
