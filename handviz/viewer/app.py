@@ -43,7 +43,7 @@ from handviz.viewer.playback import (
 )
 from handviz.viewer.pose import PosePanel
 from handviz.viewer.scene import SceneDrawing, distance_colours
-from handviz.viewer.state import LatestRunner, PoseStore
+from handviz.viewer.state import LatestWorker, PoseStore
 from handviz.viewer.teaching import TeachingPanel
 
 DEMO_DIR = resource_dir("demo_data")  # the checkout's, or a wheel's copy
@@ -156,12 +156,12 @@ class ViewerApp:
         self.joint_labels.on_update(lambda e: self.scene.set_labels_visible(e.target.value))
         self.fitting.fit.on_click(self._on_fit_click)
         self.fitting.track.on_update(self._on_track_toggle)
-        self.fitting.colour.on_update(lambda e: self._colour_runner.request())
-        self.fitting.scale.on_update(lambda e: self._colour_runner.request())
+        self.fitting.colour.on_update(lambda e: self._colour_runner.submit())
+        self.fitting.scale.on_update(lambda e: self._colour_runner.submit())
         self.fitting.truth.on_update(lambda e: self._show_truth())
 
-        self._colour_runner = LatestRunner(self._recolour, "handviz-colours")
-        self._teach_runner = LatestRunner(lambda _: self.teaching.refresh(), "handviz-teaching")
+        self._colour_runner = LatestWorker(self._recolour, "handviz-colours")
+        self._teach_runner = LatestWorker(lambda _: self.teaching.refresh(), "handviz-teaching")
         self.player = Player(
             on_frame=self._frame_arrived,
             on_error=self._source_failed,
@@ -334,9 +334,9 @@ class ViewerApp:
     def _pose_changed(self, theta: np.ndarray, source: str) -> None:
         self.scene.show_pose(theta)
         if self.current is not None:
-            self._colour_runner.request()
+            self._colour_runner.submit()
             self._truth_text()
-        self._teach_runner.request()
+        self._teach_runner.submit()
 
     def _distance_colours(self, points: np.ndarray, theta: np.ndarray) -> np.ndarray | None:
         if not self.fitting.colour.value or len(points) == 0:

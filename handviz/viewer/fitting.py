@@ -11,8 +11,6 @@ from __future__ import annotations
 import subprocess
 import sys
 import threading
-import time
-import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -22,6 +20,7 @@ import viser
 
 from handviz.model.parameters import clamp_theta
 from handviz.viewer.fitproc import read_message, write_message
+from handviz.viewer.state import LatestWorker
 
 SCALE_GRADIENT = "linear-gradient(90deg, rgb(40,170,80), rgb(240,200,40), rgb(220,40,40))"
 
@@ -146,8 +145,9 @@ class ProcessFitRunner:
         proc.stdout.close()
 
 
-class FitWorker:
-    """One worker thread; at most one fit running and at most one waiting (the newest)."""
+class FitWorker(LatestWorker):
+    """The fit panel's worker: tracking jobs replace a waiting one; a "fit" job is refused
+    ("busy") while anything runs or waits, and nothing replaces a waiting fit."""
 
     def __init__(
         self,
@@ -155,81 +155,16 @@ class FitWorker:
         on_done: Callable[[FitJob, Any, float], None],
         on_fail: Callable[[FitJob, BaseException], None],
     ):
-        self._run = run
-        self._on_done = on_done
-        self._on_fail = on_fail
-        self._cond = threading.Condition()
-        self._pending: FitJob | None = None
-        self._running: FitJob | None = None
-        self._stopped = False
-        self.completed = 0
-        self.dropped = 0
-        self._thread = threading.Thread(target=self._loop, name="handviz-fit", daemon=True)
-        self._thread.start()
+        super().__init__(run, "handviz-fit", on_done, on_fail, stop_timeout=5.0)
 
-    @property
-    def busy(self) -> bool:
-        with self._cond:
-            return self._running is not None or self._pending is not None
-
-    def submit(self, job: FitJob) -> str:
-        """Hand over a job: "started", "waiting" (behind the running one), "replaced" (it took
-        the place of a waiting track job, which is dropped) or "busy" (refused)."""
-        with self._cond:
-            if self._stopped:
-                return "busy"
-            if job.kind == "fit" and (self._running is not None or self._pending is not None):
-                return "busy"  # one fit at a time: the user is told, nothing queues up
-            if self._pending is not None:
-                if self._pending.kind == "fit":
-                    return "busy"
-                self.dropped += 1
-                outcome = "replaced"
-            else:
-                outcome = "waiting" if self._running is not None else "started"
-            self._pending = job
-            self._cond.notify_all()
-            return outcome
+    def _admit(self, job: FitJob) -> bool:
+        waiting = self._waiting()
+        if waiting is not None and waiting.kind == "fit":
+            return False
+        return not (job.kind == "fit" and (self._running or waiting is not None))
 
     def idle(self, timeout: float = 30.0) -> bool:
-        with self._cond:
-            return self._cond.wait_for(
-                lambda: self._pending is None and self._running is None, timeout
-            )
-
-    def stop(self) -> None:
-        with self._cond:
-            self._stopped = True
-            self._pending = None
-            self._cond.notify_all()
-        self._thread.join(timeout=5.0)
-
-    def _loop(self) -> None:
-        while True:
-            with self._cond:
-                self._cond.wait_for(lambda: self._pending is not None or self._stopped)
-                if self._stopped:
-                    return
-                job, self._pending = self._pending, None
-                self._running = job
-            t0 = time.perf_counter()
-            try:
-                result = self._run(job)
-                self.completed += 1
-                self._on_done(job, result, (time.perf_counter() - t0) * 1000.0)
-            except Exception as exc:
-                traceback.print_exc()
-                try:
-                    self._on_fail(job, exc)
-                except Exception:
-                    traceback.print_exc()
-            finally:
-                self._finish()  # only now is the worker free: the result has been applied
-
-    def _finish(self) -> None:
-        with self._cond:
-            self._running = None
-            self._cond.notify_all()
+        return super().idle(timeout)
 
 
 def result_theta(result: Any) -> np.ndarray:

@@ -7,8 +7,10 @@ Listeners run in the thread that changed the pose, outside the lock, in registra
 from __future__ import annotations
 
 import threading
+import time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -83,37 +85,74 @@ class PoseStore:
                 traceback.print_exc()
 
 
-class LatestRunner:
-    """Runs ``fn(arg)`` in one background thread; a new request replaces a pending one.
+class LatestWorker:
+    """One background thread running ``run(job)``: at most one job running and one waiting.
 
-    For work that may be slower than the requests come (recolouring 20k points while a slider
-    moves): at most one run at a time and at most one waiting, always the newest.
+    For work that may come faster than it runs (recolouring 20k points while a slider moves,
+    tracking while a recording plays): a new job takes the place of the waiting one, so the
+    worker is never more than one job behind and always does the newest. Subclasses refuse
+    jobs in :meth:`_admit` (the fit panel refuses a second "fit this frame").
     """
 
-    def __init__(self, fn: Callable[[object], None], name: str = "latest-runner"):
-        self._fn = fn
+    def __init__(
+        self,
+        run: Callable[[Any], Any],
+        name: str,
+        on_done: Callable[[Any, Any, float], None] | None = None,
+        on_fail: Callable[[Any, BaseException], None] | None = None,
+        stop_timeout: float = 2.0,
+    ):
+        self._run = run
+        self._on_done = on_done
+        self._on_fail = on_fail
+        self._stop_timeout = stop_timeout
         self._cond = threading.Condition()
-        self._pending: tuple[object] | None = None
-        self._busy = False
+        self._pending: tuple[Any] | None = None  # a 1-tuple, so that None is a valid job
+        self._running = False
         self._stopped = False
+        self.completed = 0
+        self.dropped = 0
         self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
         self._thread.start()
 
-    def request(self, arg: object = None) -> None:
+    @property
+    def busy(self) -> bool:
         with self._cond:
-            self._pending = (arg,)
-            self._cond.notify()
+            return self._running or self._pending is not None
+
+    def submit(self, job: Any = None) -> str:
+        """Hand over a job: "started", "waiting" (behind the running one), "replaced" (it took
+        the place of a waiting job, which is dropped) or "busy" (refused)."""
+        with self._cond:
+            if self._stopped or not self._admit(job):
+                return "busy"
+            if self._pending is not None:
+                self.dropped += 1
+                outcome = "replaced"
+            else:
+                outcome = "waiting" if self._running else "started"
+            self._pending = (job,)
+            self._cond.notify_all()
+            return outcome
+
+    def _admit(self, job: Any) -> bool:
+        """Whether ``job`` may run or wait (called with the lock held); all jobs here."""
+        return True
+
+    def _waiting(self) -> Any | None:
+        return None if self._pending is None else self._pending[0]
 
     def idle(self, timeout: float = 5.0) -> bool:
         """Wait until nothing is pending or running (for tests and benchmarks)."""
         with self._cond:
-            return self._cond.wait_for(lambda: self._pending is None and not self._busy, timeout)
+            return self._cond.wait_for(lambda: self._pending is None and not self._running, timeout)
 
     def stop(self) -> None:
         with self._cond:
             self._stopped = True
+            self._pending = None
             self._cond.notify_all()
-        self._thread.join(timeout=2.0)
+        self._thread.join(timeout=self._stop_timeout)
 
     def _loop(self) -> None:
         while True:
@@ -121,14 +160,22 @@ class LatestRunner:
                 self._cond.wait_for(lambda: self._pending is not None or self._stopped)
                 if self._stopped:
                     return
-                (arg,) = self._pending
-                self._pending = None
-                self._busy = True
+                (job,), self._pending = self._pending, None
+                self._running = True
+            t0 = time.perf_counter()
             try:
-                self._fn(arg)
-            except Exception:
+                result = self._run(job)
+                self.completed += 1
+                if self._on_done is not None:
+                    self._on_done(job, result, (time.perf_counter() - t0) * 1000.0)
+            except Exception as exc:
                 traceback.print_exc()
+                if self._on_fail is not None:
+                    try:
+                        self._on_fail(job, exc)
+                    except Exception:
+                        traceback.print_exc()
             finally:
-                with self._cond:
-                    self._busy = False
+                with self._cond:  # only now is the worker free: the result has been applied
+                    self._running = False
                     self._cond.notify_all()

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from handviz.model.parameters import INDEX, ParameterError
-from handviz.viewer.state import LatestRunner, PoseStore
+from handviz.viewer.state import LatestWorker, PoseStore
 
 
 def test_store_notifies_once_per_change_with_the_new_pose():
@@ -40,7 +40,7 @@ def test_concurrent_writers_leave_every_parameter_at_its_last_value():
         assert store.value(n) == 90.0
 
 
-def test_latest_runner_skips_stale_requests_and_runs_the_newest():
+def test_latest_worker_skips_stale_requests_and_runs_the_newest():
     done = []
     gate = threading.Event()
 
@@ -48,11 +48,11 @@ def test_latest_runner_skips_stale_requests_and_runs_the_newest():
         gate.wait(5)
         done.append(arg)
 
-    runner = LatestRunner(work)
-    runner.request(0)
+    runner = LatestWorker(work, "test-worker")
+    runner.submit(0)
     time.sleep(0.05)  # 0 is running, held by the gate
     for i in range(1, 50):
-        runner.request(i)
+        runner.submit(i)
     gate.set()
     assert runner.idle(5)
     runner.stop()
