@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -30,9 +31,13 @@ def test_an_installed_copy_is_used_when_there_is_no_checkout(tmp_path, monkeypat
 
 @pytest.mark.slow
 def test_the_wheel_serves_its_docs_and_lists_its_demos(tmp_path):
+    # built from a copy: setuptools writes build/ into the source tree
+    source = tmp_path / "source"
+    junk = (".git", ".venv", "build", "*.egg-info", "__pycache__", ".*_cache", ".hypothesis")
+    shutil.copytree(REPO, source, ignore=shutil.ignore_patterns(*junk))
     wheels = tmp_path / "wheels"
     subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(wheels), str(REPO)],
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(wheels), str(source)],
         check=True,
         timeout=600,
     )

@@ -14,7 +14,7 @@ import logging
 import os
 import threading
 from collections.abc import Sequence
-from contextlib import contextmanager
+from contextlib import asynccontextmanager, contextmanager
 from functools import lru_cache
 from pathlib import Path
 
@@ -244,7 +244,18 @@ def create_app(
     model_json = _model_description(models.default, max_batch, max_body_bytes)
     health_json = to_json({"status": "ok", "version": __version__})
 
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        # Before the first request: load the compiled batch kernel (numba, a fraction of a
+        # second), then move everything built so far out of the collector's reach, so that full
+        # collections under load walk only what requests allocate.
+        models.default.forward_batch(np.zeros((1, len(PARAMETERS))))
+        gc.collect()
+        gc.freeze()
+        yield
+
     app = FastAPI(
+        lifespan=lifespan,
         title="handviz REST service",
         version=__version__,
         description=DESCRIPTION,

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import asyncio
 import socket
+import subprocess
+import sys
 from concurrent.futures import ThreadPoolExecutor
 
 import httpx
@@ -133,3 +135,18 @@ def test_an_app_that_fails_to_start_is_an_error_not_a_hang():
 
     with pytest.raises(RuntimeError, match="failed"):
         start_in_thread(FastAPI(lifespan=broken), port=0)
+
+
+def test_startup_loads_the_batch_kernel_and_freezes_the_heap_before_any_request():
+    probe = (
+        "import gc, sys\n"
+        "from handviz.api import create_app\n"
+        "from handviz.api.server import start_in_thread\n"
+        "assert 'handviz.model.joint_kernel' not in sys.modules\n"
+        "handle = start_in_thread(create_app(), port=0)\n"
+        "print('handviz.model.joint_kernel' in sys.modules, gc.get_freeze_count() > 0)\n"
+        "handle.stop()\n"
+    )
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["True", "True"]
