@@ -10,6 +10,7 @@ A frame without a hand raises FitError and resets the tracker (the next frame se
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -28,14 +29,25 @@ from handviz.fitting.results import FitError, FitResult
 from handviz.fitting.settings import FitSettings
 from handviz.fitting.solvers import gauss_newton
 from handviz.model import HandModel
-from handviz.model.parameters import LOWER, UPPER
+from handviz.model.parameters import LOWER, UPPER, prepare_theta
 
 
 class Tracker:
-    """Fits frame after frame. ``calibrate=True`` calibrates the hand's scale on the first."""
+    """Fits frame after frame. ``calibrate=True`` calibrates the hand's scale on the first.
+
+    ``initial_theta``: the pose of the frame before the first one (e.g. the last fit of the
+    previous chunk of a recording): the first frame is then tracked on from it instead of
+    searched globally (and not calibrated: the model keeps its scale). A mapping or a sequence
+    of the 21 parameters; out of range raises ParameterError naming the parameter.
+    """
 
     def __init__(
-        self, model: HandModel, settings: FitSettings | None = None, *, calibrate: bool = False
+        self,
+        model: HandModel,
+        settings: FitSettings | None = None,
+        *,
+        calibrate: bool = False,
+        initial_theta: Mapping[str, float] | Sequence[float] | np.ndarray | None = None,
     ):
         self.base_model = model
         self.model = model
@@ -45,6 +57,8 @@ class Tracker:
         self.recoveries = 0
         self._history: list[np.ndarray] = []
         self._recent: float | None = None
+        if initial_theta is not None:
+            self._history = [prepare_theta(initial_theta)[0].copy()]
 
     def reset(self) -> None:
         """Forget the previous poses (and the calibration): the next frame searches globally."""
