@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from handviz.cluster.chunks import Chunk, needs_repair, plan_chunks, stitch
-from handviz.cluster.task import ChunkResult, open_frames
+from handviz.cluster.task import ChunkResult, count_frames
 from handviz.fitting.recording import FILE_VERSION, summarize, write_fit_file
 from handviz.fitting.settings import FitSettings
 
@@ -142,7 +142,7 @@ class _Run:
         self.report.outcomes = [Outcome(r, Path(o)) for r, o in zip(recordings, outs, strict=True)]
         for r, outcome in enumerate(self.report.outcomes):
             try:
-                n = len(open_frames(outcome.recording))
+                n = count_frames(outcome.recording)
             except (ValueError, OSError) as exc:
                 self.finish(outcome, "failed", str(exc))
                 continue

@@ -9,9 +9,13 @@ through a multiprocessing queue, Dask through worker events (``log_event`` on th
 from __future__ import annotations
 
 import concurrent.futures as cf
+import ctypes
+import ctypes.util
 import multiprocessing
 import os
 import queue as queue_module
+import sys
+import time
 import uuid
 from concurrent.futures.process import BrokenProcessPool
 
@@ -24,8 +28,63 @@ ENGINES = ("local", "dask", "ray")
 _SINGLE_THREADED = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 
 
+#: a task reports its first frame at once, then at most this often (each report is a message)
+PROGRESS_INTERVAL_S = 0.25
+#: glibc's own ceilings for its dynamic thresholds (64-bit): what a long numpy run settles at
+_MMAP_THRESHOLD_MAX = 32 << 20
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+
+
+#: Dask settings of the cluster a run starts (scheduler and nannies in this process, workers
+#: spawned): measured on this 2-core machine, an idle worker used 3.2 % of a core and this
+#: process 3.6 %; with these, 0.9 % and 1.4 %
+LOCAL_CLUSTER_CONFIG = {
+    # not set in the workers (see undo_malloc_trim); the nanny would also leave it in this
+    # process's environment, for the processes it starts later
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    # the statistical profiler samples the task's stack every 10 ms (worth 5 to 8 % of a
+    # busy worker's CPU here): a dashboard nicety, not needed for batch fitting
+    "distributed.worker.profile.enabled": False,
+    # the event loops' health check, 50 times a second in every server by default
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+}
+
+
 class EngineError(RuntimeError):
     """The engine cannot be used (not installed, cannot reach the scheduler)."""
+
+
+def undo_malloc_trim() -> bool:
+    """Give glibc's malloc back its large thresholds if ``MALLOC_TRIM_THRESHOLD_`` is set.
+
+    Dask's nanny starts workers with ``MALLOC_TRIM_THRESHOLD_=65536``. Setting it also turns
+    off glibc's dynamic mmap threshold, so every numpy temporary over 128 kB is a fresh mmap:
+    the fitting then page-faults about 25 times as often and needs 1.7 times the CPU (measured
+    on a 12-frame chunk). Returns True if it changed the thresholds.
+    """
+    if "MALLOC_TRIM_THRESHOLD_" not in os.environ or not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):  # not glibc (e.g. musl): nothing to undo
+        return False
+    ok = mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_MAX)
+    return bool(ok and mallopt(_M_TRIM_THRESHOLD, 2 * _MMAP_THRESHOLD_MAX))
+
+
+class _Throttled:
+    """A task's progress callback: the first frame at once, then every PROGRESS_INTERVAL_S."""
+
+    def __init__(self, key: str, send):
+        self.key, self.send, self.last = key, send, None
+
+    def __call__(self, done: int) -> None:
+        now = time.monotonic()
+        if self.last is None or now - self.last >= PROGRESS_INTERVAL_S:
+            self.last = now
+            self.send((self.key, done))
 
 
 # -- local: a process pool ---------------------------------------------------------------------
@@ -36,13 +95,11 @@ _progress_queue = None
 def _init_local(progress_queue) -> None:
     global _progress_queue
     _progress_queue = progress_queue
+    undo_malloc_trim()  # inherited from a Dask nanny that ran in the driver before
 
 
 def _local_task(key: str, path: str, start: int, stop: int, options: dict) -> ChunkResult:
-    def progress(done: int) -> None:
-        if _progress_queue is not None:
-            _progress_queue.put((key, done))
-
+    progress = _Throttled(key, _progress_queue.put) if _progress_queue is not None else None
     return fit_chunk(path, start, stop, progress=progress, **options)
 
 
@@ -104,11 +161,22 @@ def _dask_task(key: str, path: str, start: int, stop: int, options: dict) -> Chu
     from distributed import get_worker
 
     worker = get_worker()
-
-    def progress(done: int) -> None:
-        worker.log_event(PROGRESS_TOPIC, (key, done))
-
+    progress = _Throttled(key, lambda event: worker.log_event(PROGRESS_TOPIC, event))
     return fit_chunk(path, start, stop, progress=progress, **options)
+
+
+def _malloc_plugin():
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class UndoMallocTrim(WorkerPlugin):
+        """On every worker, also those that join or restart later: see undo_malloc_trim."""
+
+        name = "handviz-undo-malloc-trim"
+
+        def setup(self, worker) -> None:
+            undo_malloc_trim()
+
+    return UndoMallocTrim()
 
 
 class DaskEngine:
@@ -128,15 +196,18 @@ class DaskEngine:
             raise EngineError(
                 "the dask engine needs Dask's distributed: pip install 'handviz[cluster]'"
             ) from None
+        import dask
+
         self._cluster = None
         if address is None:
-            self._cluster = LocalCluster(
-                n_workers=workers or os.cpu_count() or 1,
-                threads_per_worker=1,
-                processes=True,
-                host="127.0.0.1",
-                dashboard_address="127.0.0.1:0",
-            )
+            with dask.config.set(LOCAL_CLUSTER_CONFIG):
+                self._cluster = LocalCluster(
+                    n_workers=workers or os.cpu_count() or 1,
+                    threads_per_worker=1,
+                    processes=True,
+                    host="127.0.0.1",
+                    dashboard_address="127.0.0.1:0",
+                )
             address = self._cluster.scheduler_address
         elif workers is not None:
             raise EngineError(
@@ -156,6 +227,7 @@ class DaskEngine:
             raise EngineError(
                 f"no Dask worker joined the scheduler at {address} within {WORKER_WAIT_S} s"
             ) from None
+        self.client.register_plugin(_malloc_plugin())  # workers of a cluster we joined
         self.workers = max(1, sum(self.client.nthreads().values()))
         self._progress: queue_module.SimpleQueue = queue_module.SimpleQueue()
         self.client.subscribe_topic(PROGRESS_TOPIC, lambda event: self._progress.put(event[1]))

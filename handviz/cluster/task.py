@@ -7,6 +7,8 @@ frame without a hand), collected in a :class:`ChunkResult`; the driver stitches 
 
 from __future__ import annotations
 
+import os
+import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -52,9 +54,18 @@ class ChunkResult:
     start: int
     stop: int
     frames: list[FrameFit] = field(default_factory=list)
+    #: wall time inside the task (open the recording, fit every frame)
     fit_seconds: float = 0.0
-    #: CPU time of the task's process meanwhile: fit_seconds much larger means a shared core
+    #: CPU time of the worker process meanwhile, all its threads (the engine's too)
     cpu_seconds: float = 0.0
+    #: CPU time of the thread that ran the task: the fitting itself. Much less than
+    #: fit_seconds means a shared core; cpu_seconds much more, the engine's threads busy
+    thread_cpu_seconds: float = 0.0
+    #: when the task started and ended (time.time()) and where ("host:pid"), so that a
+    #: benchmark can find the gaps between one worker's tasks
+    started_at: float = 0.0
+    finished_at: float = 0.0
+    worker: str = ""
 
 
 def open_frames(path: str | Path):
@@ -62,6 +73,26 @@ def open_frames(path: str | Path):
     from handviz.depth.recordings import open_recording
 
     return open_recording(path)
+
+
+def count_frames(path: str | Path) -> int:
+    """How many frames the recording at ``path`` has, for planning its chunks.
+
+    A native ``.npz`` is not opened whole: that decompresses and checks every depth image
+    (64 ms for 24 frames, in the driver, while the workers wait); its timestamps say the count.
+    Anything else, or an ``.npz`` whose timestamps cannot be read, is opened (RecordingError
+    names the file). The tasks open the recording themselves and check its frames.
+    """
+    path = Path(path)
+    if path.suffix.lower() == ".npz" and path.is_file():
+        try:
+            with np.load(path, allow_pickle=False) as npz:
+                timestamps = npz["timestamps"]
+            if timestamps.ndim == 1 and len(timestamps) > 0:
+                return len(timestamps)
+        except Exception:  # noqa: BLE001 - the full reader says what is wrong
+            pass
+    return len(open_frames(path))
 
 
 def fit_chunk(
@@ -83,15 +114,16 @@ def fit_chunk(
 
     if not 0 <= start < stop:
         raise ValueError(f"chunk [{start}, {stop}) of {path} is empty or negative")
-    started, cpu_started = time.perf_counter(), time.process_time()
+    started_at, started = time.time(), time.perf_counter()
+    cpu_started, thread_started = time.process_time(), time.thread_time()
     settings = settings or FitSettings()
     model = HandModel()
     recording = open_frames(path)
     if stop > len(recording):
         raise ValueError(f"{path}: chunk [{start}, {stop}) beyond its {len(recording)} frames")
-    tracker = Tracker(model, settings, calibrate=calibrate) if track else None
-    if tracker is not None and initial is not None:
-        tracker._history = [np.asarray(initial, dtype=float)]  # as if it had fitted start - 1
+    tracker = None
+    if track:  # with ``initial``, as if it had fitted frame start - 1
+        tracker = Tracker(model, settings, calibrate=calibrate, initial_theta=initial)
     frames: list[FrameFit] = []
     for index in range(start, stop):
         frame = recording[index]
@@ -108,4 +140,8 @@ def fit_chunk(
         if progress is not None:
             progress(index - start + 1)
     wall, cpu = time.perf_counter() - started, time.process_time() - cpu_started
-    return ChunkResult(str(path), start, stop, frames, wall, cpu)
+    thread_cpu = time.thread_time() - thread_started
+    worker = f"{socket.gethostname()}:{os.getpid()}"
+    return ChunkResult(
+        str(path), start, stop, frames, wall, cpu, thread_cpu, started_at, time.time(), worker
+    )
