@@ -41,16 +41,18 @@ class Chunk:
 
 
 def plan_chunks(n_frames: int, chunk_frames: int | None, overlap: int = 0) -> list[Chunk]:
-    """Chunks of ``chunk_frames`` owned frames (None or 0: one chunk), each ``overlap`` earlier."""
+    """Chunks of at most ``chunk_frames`` owned frames (None or 0: one chunk), as equal as they
+    can be (400 frames in chunks of 300 are two of 200, not 300 and 100, which would leave a
+    worker idle), each starting ``overlap`` frames earlier."""
     if n_frames < 1:
         raise ValueError(f"a recording needs at least one frame, got {n_frames}")
     if chunk_frames is not None and chunk_frames < 0:
         raise ValueError(f"--chunk-frames must not be negative, got {chunk_frames}")
     if overlap < 0:
         raise ValueError(f"--overlap must not be negative, got {overlap}")
-    size = chunk_frames or n_frames
-    cores = range(0, n_frames, size)
-    return [Chunk(max(0, c - overlap), c, min(c + size, n_frames)) for c in cores]
+    count = -(-n_frames // (chunk_frames or n_frames))  # ceil
+    bounds = [n_frames * k // count for k in range(count + 1)]
+    return [Chunk(max(0, a - overlap), a, b) for a, b in zip(bounds, bounds[1:], strict=False)]
 
 
 def disagree(a: FrameFit, b: FrameFit, agree_mm: float) -> bool:

@@ -12,7 +12,8 @@ from handviz.fitting.results import FitResult
 
 
 @pytest.mark.parametrize(
-    "n, size, overlap", [(10, 5, 2), (11, 4, 3), (7, None, 2), (7, 0, 2), (3, 10, 1), (9, 1, 4)]
+    "n, size, overlap",
+    [(10, 5, 2), (11, 4, 3), (7, None, 2), (7, 0, 2), (3, 10, 1), (9, 1, 4), (400, 300, 4)],
 )
 def test_chunks_own_every_frame_once_and_start_overlap_early(n, size, overlap):
     chunks = plan_chunks(n, size, overlap)
@@ -21,6 +22,9 @@ def test_chunks_own_every_frame_once_and_start_overlap_early(n, size, overlap):
     for c in chunks:
         assert c.start == max(0, c.core_start - overlap)
         assert c.owned <= (size or n)
+    # as few chunks as the size allows, of equal length (none left short to idle a worker)
+    assert len(chunks) == -(-n // (size or n))
+    assert max(c.owned for c in chunks) - min(c.owned for c in chunks) <= 1
 
 
 @pytest.mark.parametrize("args", [(0, 5, 1), (10, -1, 1), (10, 5, -1)])
