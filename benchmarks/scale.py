@@ -6,11 +6,22 @@ engine overhead under 5% of the fitting time. Also: how much a recording fitted 
 through, against the synthetic ground truth; and the per-frame costs the README's estimate for
 a cluster of N machines uses.
 
-The recordings are synthetic Kinect frames (handviz.depth.synthetic) fitted with the default
-settings. Workers are warmed up (imports, first task) before timing. The load average is printed
-beside the figures: on a shared machine, other processes take cores from the workers.
+What is measured, per run (the workers are warmed up first: imports, a first task):
+- fitting: the CPU time of the threads that ran the tasks (``time.thread_time`` in the task:
+  opening the recording and fitting its frames), per task;
+- engine overhead: the CPU time of this process and all its children (driver, Dask scheduler
+  and nannies, the workers' other threads, writing the fit files) that is not fitting, plus
+  the gap between one task's end and the next task's start on a worker; per task, and as a
+  share of the fitting time (the goal);
+- where the workers' time went otherwise: the share of a core the tasks got (less than 100%
+  when other processes run), and the idle time at the start and at the end of the run (the
+  tail: one worker done, the other still on its last task).
 
-Run: python benchmarks/scale.py [--recordings 4] [--frames 24] [--engines local,dask]
+The recordings are synthetic Kinect frames (handviz.depth.synthetic) fitted with the default
+settings, one task a recording. The load average is printed beside the figures: on a shared
+machine, other processes take cores from the workers and the frames per second drop.
+
+Run: python benchmarks/scale.py [--recordings 8] [--frames 24] [--engines local,dask]
 """
 
 from __future__ import annotations
@@ -62,28 +73,80 @@ def warm_up(engine, path: Path) -> None:
     engine.progress()
 
 
+def tree_cpu() -> float:
+    """CPU seconds this process and its children (workers, spawned helpers) have used."""
+    import psutil
+
+    total = 0.0
+    me = psutil.Process()
+    for proc in [me, *me.children(recursive=True)]:
+        try:
+            t = proc.cpu_times()
+        except psutil.Error:  # exited meanwhile
+            continue
+        total += t.user + t.system
+    return total
+
+
+def idle_seconds(report, workers: int) -> tuple[float, float, float]:
+    """Worker time outside tasks, summed over workers: before the first task, between tasks
+    (the engine's dispatch gaps), after the last task (the tail)."""
+    by_worker: dict[str, list] = {}
+    for t in report.timings:
+        by_worker.setdefault(t.worker, []).append(t)
+    head = gaps = tail = 0.0
+    for tasks in by_worker.values():
+        tasks.sort(key=lambda t: t.started_at)
+        head += tasks[0].started_at - report.started_at
+        gaps += sum(b.started_at - a.finished_at for a, b in zip(tasks, tasks[1:], strict=False))
+        tail += report.finished_at - tasks[-1].finished_at
+    head += (workers - len(by_worker)) * report.wall_seconds  # workers that got no task
+    return head, gaps, tail
+
+
 def timed_run(name: str, workers: int, recordings: list[Path], out: Path, **chunking) -> dict:
     engine = make_engine(name, workers)
     try:
         warm_up(engine, recordings[0])
         outs = [out / f"{name}-{workers}-{p.stem}.fits.json" for p in recordings]
+        cpu_before = tree_cpu()
         report = fit_recordings(recordings, outs, engine, **chunking)
+        cpu = tree_cpu() - cpu_before
     finally:
         engine.close()
     assert not report.failed, [o.error for o in report.failed]
-    fit = report.task_fit_seconds
-    overhead = (report.wall_seconds * workers - fit) / report.tasks
+    tasks, fitting = report.tasks, report.task_thread_cpu_seconds
+    head, gaps, tail = idle_seconds(report, workers)
+    overhead = (max(0.0, cpu - fitting) + gaps) / tasks
+    worker_time = workers * report.wall_seconds
     return {
         "fps": report.frames_fitted / report.wall_seconds,
         "wall": report.wall_seconds,
-        "tasks": report.tasks,
-        "fit_per_task": fit / report.tasks,
-        "overhead_per_task": overhead,
-        "overhead_share": overhead / (fit / report.tasks),
-        "cpu_share": report.task_cpu_seconds / fit,
-        "outs": outs,
+        "tasks": tasks,
         "frames": report.frames_fitted,
+        "fit_per_task": fitting / tasks,
+        "overhead_per_task": overhead,
+        "overhead_share": overhead / (fitting / tasks),
+        "gap_per_task": gaps / tasks,
+        "core_share": fitting / report.task_fit_seconds,
+        "head_share": head / worker_time,
+        "tail_share": tail / worker_time,
+        "outs": outs,
     }
+
+
+def describe(name: str, workers: int, r: dict) -> str:
+    plural = "s" if workers > 1 else " "
+    return (
+        f"  {name:5s} {workers} worker{plural}: {r['fps']:6.2f} frames/s ({r['frames']} frames, "
+        f"{r['tasks']} tasks, {r['wall']:.1f} s)   [{load()}]\n"
+        f"      fitting {r['fit_per_task']:.3f} s CPU a task; engine overhead "
+        f"{r['overhead_per_task'] * 1000:.1f} ms a task = {r['overhead_share']:.1%} of fitting "
+        f"(goal < 5%; dispatch gap {r['gap_per_task'] * 1000:.1f} ms of it)\n"
+        f"      the tasks had {r['core_share']:.0%} of a core; workers idle "
+        f"{r['head_share']:.1%} of the run before their first task, {r['tail_share']:.1%} "
+        f"after their last"
+    )
 
 
 def frame_costs(outs: list[Path]) -> tuple[float, float]:
@@ -114,7 +177,7 @@ def joints(out: Path) -> np.ndarray:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--recordings", type=int, default=4)
+    ap.add_argument("--recordings", type=int, default=8)
     ap.add_argument("--frames", type=int, default=24, help="frames a recording")
     ap.add_argument("--engines", default="local,dask")
     ap.add_argument("--chunk-test-frames", type=int, default=40)
@@ -129,16 +192,16 @@ def main() -> int:
             runs = {}
             for workers in (1, 2):
                 r = runs[workers] = timed_run(name, workers, recordings, tmp)
-                print(
-                    f"  {name:5s} {workers} worker{'s' if workers > 1 else ' '}: "
-                    f"{r['fps']:6.2f} frames/s ({r['frames']} frames in {r['wall']:.1f} s); "
-                    f"overhead {r['overhead_per_task'] * 1000:7.1f} ms a task = "
-                    f"{r['overhead_share']:5.1%} of {r['fit_per_task']:.2f} s fitting "
-                    f"(goal < 5%); a worker had {r['cpu_share']:.0%} of a core   [{load()}]"
-                )
+                print(describe(name, workers, r))
                 costs = costs or frame_costs(r["outs"])
-            speedup = runs[2]["fps"] / runs[1]["fps"]
-            print(f"  {name:5s} speedup 2 vs 1 workers: {speedup:.2f}x (goal >= 1.8x)")
+            one, two = runs[1], runs[2]
+            speedup = two["fps"] / one["fps"]
+            print(
+                f"  {name:5s} speedup 2 vs 1 workers: {speedup:.2f}x (goal >= 1.8x); fitting "
+                f"CPU a task {two['fit_per_task'] / one['fit_per_task'] - 1:+.1%} with 2 workers "
+                f"(shared caches and memory), their share of a core {one['core_share']:.0%} -> "
+                f"{two['core_share']:.0%}"
+            )
 
         # chunked vs straight on one longer recording with ground truth
         n = args.chunk_test_frames

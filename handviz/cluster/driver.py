@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from handviz.cluster.chunks import Chunk, needs_repair, plan_chunks, stitch
@@ -83,7 +83,12 @@ class RunReport:
     repairs: int = 0  # chunks fitted again from the previous chunk's pose (see chunks.py)
     task_fit_seconds: float = 0.0  # the time tasks spent fitting, summed over tasks
     task_cpu_seconds: float = 0.0  # the CPU time the tasks' processes had meanwhile
+    task_thread_cpu_seconds: float = 0.0  # the CPU time of the threads that ran them
     wall_seconds: float = 0.0
+    started_at: float = 0.0  # time.time() when the run began and ended
+    finished_at: float = 0.0
+    #: the results that came back, without their frames: where and when each task ran
+    timings: list[ChunkResult] = field(default_factory=list)
 
     @property
     def failed(self) -> list[Outcome]:
@@ -124,13 +129,13 @@ class _Run:
     def __init__(self, engine, options: dict, on_outcome):
         self.engine, self.options, self.on_outcome = engine, options, on_outcome
         self.started = time.perf_counter()
+        self.report = RunReport([], started_at=time.time())
         self.plans: dict[int, list[Chunk]] = {}
         self.results: dict[int, list[ChunkResult | None]] = {}
         self.handles: dict = {}  # engine handle -> (recording, chunk)
         self.attempts: dict[tuple[int, int], int] = {}
         self.initial: dict[tuple[int, int], object] = {}  # pose a repaired chunk tracks on from
         self.done_in_chunk: dict[tuple[int, int], int] = {}
-        self.report = RunReport([])
 
     def finish(self, outcome: Outcome, status: str, error: str | None = None) -> None:
         outcome.status, outcome.error = status, error
@@ -211,6 +216,7 @@ class _Run:
             for handle in list(self.handles):
                 self.engine.cancel(handle)
         self.report.wall_seconds = time.perf_counter() - self.started
+        self.report.finished_at = time.time()
 
     def collect(self, handle, r: int, k: int) -> None:
         outcome = self.report.outcomes[r]
@@ -235,6 +241,8 @@ class _Run:
         self.results[r][k] = result
         self.report.task_fit_seconds += result.fit_seconds
         self.report.task_cpu_seconds += result.cpu_seconds
+        self.report.task_thread_cpu_seconds += result.thread_cpu_seconds
+        self.report.timings.append(replace(result, frames=[]))
         if all(x is not None for x in self.results[r]):
             self.review(r)
 

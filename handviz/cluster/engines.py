@@ -37,7 +37,7 @@ _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
 
 #: Dask settings of the cluster a run starts (scheduler and nannies in this process, workers
 #: spawned): measured on this 2-core machine, an idle worker used 3.2 % of a core and this
-#: process 3.6 %; with these, 0.9 % and 1.4 %
+#: process 3.6 %; with these, 0.4 % and 0.9 %
 LOCAL_CLUSTER_CONFIG = {
     # not set in the workers (see undo_malloc_trim); the nanny would also leave it in this
     # process's environment, for the processes it starts later
@@ -48,6 +48,8 @@ LOCAL_CLUSTER_CONFIG = {
     # the event loops' health check, 50 times a second in every server by default
     "distributed.admin.tick.interval": "1s",
     "distributed.admin.system-monitor.interval": "2s",
+    # the nannies' and workers' memory checks (10 a second by default): the tasks hold little
+    "distributed.worker.memory.monitor-interval": "1s",
 }
 
 
