@@ -82,11 +82,13 @@ def open_chunk(path: str | Path, start: int, stop: int):
     IndexError), for a task that fits only those.
 
     A native ``.npz`` holds its depth images as one compressed array, and opening it decodes
-    them all: 2.7 ms and 0.6 MB a 640x480 frame, which every chunk of a long recording would
-    pay for the whole recording again. Here only the frames up to ``stop`` are decompressed
-    and only the chunk's are kept. Any other kind of recording (its frames are decoded on
-    access), or an ``.npz`` this does not take, is opened by :func:`open_frames`, which also
-    names the file and the problem of one that cannot be read.
+    and keeps them all: about 3 ms and 0.6 MB a 640x480 frame, which every chunk of a long
+    recording would pay for the whole recording again. Here the stream is decompressed only up
+    to ``stop`` (a zip stream cannot skip: a late chunk still pays for the frames before it)
+    and only the chunk's frames are kept, so a task's memory is its chunk's. Any other kind of
+    recording (its frames are decoded on access), or an ``.npz`` this does not take, is opened
+    by :func:`open_frames`, which also names the file and the problem of one that cannot be
+    read.
     """
     path = Path(path)
     if path.suffix.lower() == ".npz" and path.is_file():
