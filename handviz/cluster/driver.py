@@ -136,6 +136,7 @@ class _Run:
         self.attempts: dict[tuple[int, int], int] = {}
         self.initial: dict[tuple[int, int], object] = {}  # pose a repaired chunk tracks on from
         self.done_in_chunk: dict[tuple[int, int], int] = {}
+        self.collected: set[tuple[int, int]] = set()  # chunks whose result is in
 
     def finish(self, outcome: Outcome, status: str, error: str | None = None) -> None:
         outcome.status, outcome.error = status, error
@@ -163,6 +164,7 @@ class _Run:
         chunk = self.plans[r][k]
         self.attempts[r, k] = self.attempts.get((r, k), 0) + 1
         self.done_in_chunk[r, k] = 0  # a re-run chunk starts again from 0
+        self.collected.discard((r, k))
         self.report.tasks += 1
         recording = self.report.outcomes[r].recording
         options = self.options
@@ -208,8 +210,10 @@ class _Run:
                         self.collect(handle, *self.handles.pop(handle))
                 for key, done in self.engine.progress():
                     r, k = map(int, key.split("-"))
-                    if (r, k) in self.done_in_chunk:
-                        self.done_in_chunk[r, k] = done
+                    # a report may arrive after its chunk's result (Dask events travel
+                    # apart from results): it must not step the count back
+                    if (r, k) in self.done_in_chunk and (r, k) not in self.collected:
+                        self.done_in_chunk[r, k] = max(self.done_in_chunk[r, k], done)
                 if on_progress is not None:
                     on_progress(self.frames_done())
         finally:
@@ -238,6 +242,7 @@ class _Run:
             return
         chunk = self.plans[r][k]
         self.done_in_chunk[r, k] = chunk.stop - chunk.start
+        self.collected.add((r, k))
         self.results[r][k] = result
         self.report.task_fit_seconds += result.fit_seconds
         self.report.task_cpu_seconds += result.cpu_seconds

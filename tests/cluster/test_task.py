@@ -55,3 +55,51 @@ def test_a_chunk_of_a_bad_recording_names_the_file_and_the_problem(recordings, t
         fit_chunk(bad, 0, 2, settings=LIGHT)
     with pytest.raises(ValueError, match=f"beyond its {FRAMES} frames"):
         fit_chunk(recordings[0], 0, FRAMES + 1, settings=LIGHT)
+
+
+class LateReportsEngine:
+    """Runs each task in this process; its progress reports arrive after the results (as Dask
+    events may: they travel apart from results)."""
+
+    name, workers, retryable = "late", 1, ()
+
+    def __init__(self):
+        self.handles: dict[int, tuple] = {}
+        self.late: list[tuple[str, int]] = []
+
+    def submit(self, key, path, start, stop, options):
+        self.handles[len(self.handles)] = (key, fit_chunk(path, start, stop, **options))
+        return len(self.handles) - 1
+
+    def wait(self, handles, timeout):
+        done = set(handles)
+        self.late += [(self.handles[h][0], 1) for h in done]  # each chunk's first-frame report
+        return done
+
+    def result(self, handle):
+        return self.handles[handle][1]
+
+    def progress(self):
+        out, self.late = self.late, []
+        return out
+
+    def cancel(self, handle):
+        pass
+
+
+def test_a_report_arriving_after_its_result_does_not_step_the_count_back(recordings, tmp_path):
+    from handviz.cluster.driver import fit_recordings
+
+    seen: list[int] = []
+    out = tmp_path / "late.fits.json"
+    report = fit_recordings(
+        recordings[:1],
+        [out],
+        LateReportsEngine(),
+        settings=LIGHT,
+        on_progress=seen.append,
+        chunk_frames=5,
+        overlap=1,
+    )
+    assert report.outcomes[0].status == "fitted"
+    assert seen[-1] == FRAMES and seen == sorted(seen)
