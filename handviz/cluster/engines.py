@@ -232,21 +232,27 @@ class DaskEngine:
         self.client.register_plugin(_malloc_plugin())  # workers of a cluster we joined
         self.workers = max(1, sum(self.client.nthreads().values()))
         self._progress: queue_module.SimpleQueue = queue_module.SimpleQueue()
+        self._finished: queue_module.SimpleQueue = queue_module.SimpleQueue()
         self.client.subscribe_topic(PROGRESS_TOPIC, lambda event: self._progress.put(event[1]))
 
     def submit(self, key: str, path: str, start: int, stop: int, options: dict):
         task_key = f"handviz-fit-{key}-{uuid.uuid4().hex[:8]}"
-        return self.client.submit(_dask_task, key, path, start, stop, options, key=task_key)
+        future = self.client.submit(_dask_task, key, path, start, stop, options, key=task_key)
+        future.add_done_callback(self._finished.put)  # called from another thread
+        return future
 
     def wait(self, handles, timeout: float):
-        from distributed import wait
-        from distributed.client import TimeoutError as DaskTimeout
-
+        # a queue fed by the futures' callbacks, not distributed.wait: that is a round trip
+        # through the client's event loop at each call (0.4 % of a core at 5 calls a second)
+        handles = list(handles)
+        done = {h for h in handles if h.done()}
+        if done:
+            return done
         try:
-            done, _ = wait(list(handles), timeout=timeout, return_when="FIRST_COMPLETED")
-        except (DaskTimeout, TimeoutError):
+            self._finished.get(timeout=timeout)
+        except queue_module.Empty:
             return set()
-        return done
+        return {h for h in handles if h.done()}
 
     def result(self, handle) -> ChunkResult:
         return handle.result()
