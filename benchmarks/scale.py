@@ -131,6 +131,13 @@ def timed_run(name: str, workers: int, recordings: list[Path], out: Path, **chun
         "core_share": fitting / report.task_fit_seconds,
         "head_share": head / worker_time,
         "tail_share": tail / worker_time,
+        # frames a second if the run's CPU time (fitting and the rest) were spread over
+        # ``workers`` whole cores, idle as much as measured: an estimate for a quiet machine
+        # (with 1 worker the engine's CPU would partly run on the other core: it is low there)
+        "whole_core_fps": report.frames_fitted
+        * workers
+        * (1 - (head + gaps + tail) / worker_time)
+        / max(cpu, fitting),
         "outs": outs,
     }
 
@@ -200,7 +207,10 @@ def main() -> int:
                 f"  {name:5s} speedup 2 vs 1 workers: {speedup:.2f}x (goal >= 1.8x); fitting "
                 f"CPU a task {two['fit_per_task'] / one['fit_per_task'] - 1:+.1%} with 2 workers "
                 f"(shared caches and memory), their share of a core {one['core_share']:.0%} -> "
-                f"{two['core_share']:.0%}"
+                f"{two['core_share']:.0%}\n"
+                f"        with whole cores (from the CPU times and idle shares, an estimate): "
+                f"{one['whole_core_fps']:.1f} and {two['whole_core_fps']:.1f} frames/s, "
+                f"{two['whole_core_fps'] / one['whole_core_fps']:.2f}x"
             )
 
         # chunked vs straight on one longer recording with ground truth
