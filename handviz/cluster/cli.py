@@ -38,8 +38,9 @@ def add_options(p: argparse.ArgumentParser) -> None:
         "--chunk-frames",
         type=int,
         metavar="K",
-        help=f"split recordings into chunks of K frames, fitted in parallel and stitched "
-        f"(default with an engine: {DEFAULT_CHUNK_FRAMES}; 0: whole recordings)",
+        help=f"split recordings into chunks of at most K frames (as equal as they can be), "
+        f"fitted in parallel and stitched (default with an engine: {DEFAULT_CHUNK_FRAMES}; "
+        "0: whole recordings)",
     )
     g.add_argument(
         "--overlap",

@@ -42,7 +42,7 @@ LOCAL_CLUSTER_CONFIG = {
     # not set in the workers (see undo_malloc_trim); the nanny would also leave it in this
     # process's environment, for the processes it starts later
     "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
-    # the statistical profiler samples the task's stack every 10 ms (worth 5 to 8 % of a
+    # the statistical profiler samples the task's stack every 10 ms (worth 2 to 8 % of a
     # busy worker's CPU here): a dashboard nicety, not needed for batch fitting
     "distributed.worker.profile.enabled": False,
     # the event loops' health check, 50 times a second in every server by default
