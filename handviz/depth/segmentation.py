@@ -15,7 +15,8 @@ border" works alone. What tells a hand apart here is shape, measured in mm:
    principal direction of the forearm part (``forearm_window`` hand lengths from there), the tip
    the most distal point along it. Across the axis, the arm's width profile shows the palm, then
    the narrower wrist and forearm: coming from the forearm, the cut goes where the width first
-   rises ``wrist_rise`` above the forearm's. Without a narrowing the cut is ``fallback_cut``
+   rises ``wrist_rise`` above the forearm's, or falls ``wrist_drop`` below it (a palm seen
+   edge-on is thinner than the forearm). Without a narrowing the cut is ``fallback_cut``
    hand lengths from the tip; without a forearm in view, nothing is cut. The candidate with the
    best score wins: nearness, a wrist narrowing, and little contact with a body or the image
    edge (see ``rank_bonus_mm`` and ``contact_penalty``).
@@ -95,8 +96,13 @@ class SegmentationParams:
     min_palm_width_mm: float = 50.0
     #: the forearm's width is the median over this far fraction of the wrist window
     forearm_fraction: float = 0.35
-    #: the wrist: coming from the forearm, where the width first rises this much above it
+    #: the wrist: coming from the forearm, where the width first rises this much above it ...
     wrist_rise: float = 0.2
+    #: ... or falls this much below it (a palm seen edge-on, 25 mm thick, or a fist seen from
+    #: the side is thinner than a forearm, about 40 mm there)
+    wrist_drop: float = 0.25
+    #: slices thinner than this fraction of the forearm are gaps, not measured widths
+    min_slice_width: float = 0.3
     #: the cut when no narrowing is seen, hand lengths from the tip
     fallback_cut: float = 1.05
     #: no hand point lies farther than this from the tip, hand lengths
@@ -457,19 +463,28 @@ def _wrist_from_profile(along: np.ndarray, side: np.ndarray, p: SegmentationPara
     if len(far) < 2:
         return lo, "none (nothing of the arm beyond the wrist window)", palm_w
     forearm_w = float(np.median(width[far]))
-    wide = width > (1.0 + p.wrist_rise) * forearm_w
-    # the forearm: the longest run of narrow slices in the window (beyond it the arm may run
-    # into something wider, a torso or the image edge); the palm: the first two wide slices in a
-    # row on its tip side
-    narrow = (width[window] > 0) & ~wide[window]
-    best_len, best_start, run = 0, None, 0
-    for j, is_narrow in enumerate(narrow):
-        run = run + 1 if is_narrow else 0
-        if run > best_len:
-            best_len, best_start = run, j - run + 1
+    # a slice unlike the forearm: wider (the palm, seen from the front), or thinner (the palm
+    # edge-on, a fist from the side)
+    # slices far thinner than the forearm hold too few points to measure (a surface seen at a
+    # grazing angle): they are neither
+    measured = width >= p.min_slice_width * forearm_w
+    unlike = measured & (
+        (width > (1.0 + p.wrist_rise) * forearm_w) | (width < (1.0 - p.wrist_drop) * forearm_w)
+    )
+    # the forearm: the run of slices like it in the window that covers most of the far part
+    # (where its width was measured), else the longest (beyond it the arm may run into something
+    # wider, a torso or the image edge); the palm: the first two slices in a row unlike it on
+    # its tip side
+    like = measured[window] & ~unlike[window]
+    in_far = np.isin(window, far)
+    best, best_len, best_start, run, run_far = (0, 0), 0, None, 0, 0
+    for j, is_like in enumerate(like):
+        run, run_far = (run + 1, run_far + int(in_far[j])) if is_like else (0, 0)
+        if (run_far, run) > best:
+            best, best_len, best_start = (run_far, run), run, j - run + 1
     if best_len >= 2:
         for i in range(int(window[best_start]) - 1, -1, -1):
-            if wide[i] and (i == 0 or wide[i - 1]):
+            if unlike[i] and (i == 0 or unlike[i - 1]):
                 how = f"narrowing ({forearm_w:.0f} after {width[i]:.0f} mm)"
                 return -((i + 1) * b), how, palm_w
     return -p.fallback_cut * hl, "fallback (no narrowing seen)", palm_w

@@ -196,3 +196,24 @@ def test_many_synthetic_frames(model):
                 good += precision >= 0.85 and recall >= 0.9 and below > -25
                 total += 1
     assert good >= 0.9 * total
+
+
+@pytest.mark.parametrize("curl", [0.5, 0.9])
+def test_a_palm_seen_edge_on_is_cut_at_the_wrist(model, curl):
+    # palm facing sideways, fingers curled: thinner than the forearm, which runs off the image;
+    # the wrist is where the arm gets thinner, not (as from the front) wider
+    theta = np.zeros(21)
+    theta[:3] = (0.0, -60.0, -600.0)
+    theta[4] = 90.0  # pitch
+    theta[[9, 12, 15, 18]] = 90.0 * curl  # mcp_x of I, M, R, L
+    theta[[11, 14, 17, 20]] = 100.0 * curl  # pip
+    theta[7] = -20.0  # mcp_z_T
+    renderer = SceneRenderer(model, noise=KinectNoise(torso=False))
+    depth, labels = renderer.render(theta, None, np.random.default_rng(0), labels=True)
+    assert (labels[-1] == FOREARM).any()
+    seg = segment_hand(DepthFrame(depth, KINECT_V1))
+    hand = (labels == HAND) & (depth > 0)
+    hit = (hand & seg.mask).sum()
+    assert hit / hand.sum() >= 0.85
+    assert hit / seg.mask.sum() >= 0.85
+    assert seg.info["cut"].startswith("narrowing")
