@@ -388,17 +388,30 @@ def _find_hand(coarse: _Coarse, limb: int, intr: Intrinsics, p: SegmentationPara
     info.update(
         cut=how, hand_area_mm2=round(hand_area), contact_mm=round(contact), hand_depth_mm=depth
     )
+    found = (vv[keep], uu[keep], pts[keep], tip, axis, cut_at)
     if not p.min_hand_area_mm2 <= hand_area <= p.max_hand_area_mm2:
-        return None, {**info, "rejected": "hand area out of range"}
+        # kept for _with_small_pieces: a part of a hand split by a depth jump
+        return found, {**info, "rejected": "hand area out of range"}
     rank = _RANK[how.split()[0]]
     info["score"] = p.rank_bonus_mm * rank - depth - p.contact_penalty * contact
-    return (vv[keep], uu[keep], pts[keep], tip, axis, cut_at), info
+    return found, info
 
 
-def _with_small_pieces(coarse: _Coarse, found, intr: Intrinsics, p: SegmentationParams):
+def _with_small_pieces(
+    coarse: _Coarse,
+    found,
+    intr: Intrinsics,
+    p: SegmentationParams,
+    cut_parts: dict | None = None,
+):
     """The hand plus the other limbs' pixels beside it, not behind it and within its reach:
     fingers curled towards the camera are split off the hand by a depth jump, but belong to it.
+
+    ``cut_parts``: limb -> (rows, cols) of the hand side of a limb that was cut at its own
+    wrist (an arm whose hand part alone was too small): only that part is added, not its
+    forearm.
     """
+    cut_parts = cut_parts or {}
     vv, uu, pts, tip, axis, cut_at = found
     m = 3
     v0, u0 = max(int(vv.min()) - m, 0), max(int(uu.min()) - m, 0)
@@ -413,6 +426,9 @@ def _with_small_pieces(coarse: _Coarse, found, intr: Intrinsics, p: Segmentation
         return found
     pieces = []
     for k in small:
+        if int(k) in cut_parts:
+            pieces.append(cut_parts[int(k)])
+            continue
         sv, su = coarse.limb_slices[k - 1]
         lv, lu = np.nonzero(coarse.limbs[sv, su] == k)
         pieces.append((lv + sv.start, lu + su.start))
@@ -503,16 +519,20 @@ def segment_hand(frame: DepthFrame, params: SegmentationParams | None = None) ->
     candidates = candidates[: p.max_candidates]
     # no candidate can score more than its nearest point with the best rank
     bounds = [2 * p.rank_bonus_mm - coarse.nearest(k) for k in candidates]
-    tried, best = [], None
+    tried, best, cut_parts = [], None, {}
     for limb, bound in zip(candidates, bounds, strict=True):
         if best is not None and bound <= best[0]:
             continue
         found, info = _find_hand(coarse, limb, intr, p)
         tried.append({"limb_depth_mm": round(coarse.limb_depth[limb]), **info})
-        if found is not None and (best is None or info["score"] > best[0]):
+        if "rejected" in info:
+            if np.isfinite(found[5]):
+                cut_parts[limb] = found[:2]  # an arm whose hand part alone is too small
+            continue
+        if best is None or info["score"] > best[0]:
             best = (info["score"], found, info)
     if best is not None:
-        found = _with_small_pieces(coarse, best[1], intr, p)
+        found = _with_small_pieces(coarse, best[1], intr, p, cut_parts)
         return _refine(frame, coarse, found, p, {**best[2], "candidates": tried})
     raise SegmentationError(
         f"no hand found in frame {frame.index}: {coarse.n_surfaces} surfaces, "

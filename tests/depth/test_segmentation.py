@@ -217,3 +217,19 @@ def test_a_palm_seen_edge_on_is_cut_at_the_wrist(model, curl):
     assert hit / hand.sum() >= 0.85
     assert hit / seg.mask.sum() >= 0.85
     assert seg.info["cut"].startswith("narrowing")
+
+
+def test_a_hand_split_from_its_arm_by_a_depth_jump_leaves_the_forearm_out(model):
+    # fingers curled towards the camera split the hand by a depth jump: the arm's own hand
+    # part is too small to be a hand, the free part wins, and the arm's hand part joins it,
+    # but not the forearm behind that arm's wrist
+    theta = [52.0, -59.3, -580.9, 20.8, 69.1, 179.4, 88.3, -28.3, 58.5, 62.0, -18.3, 16.2]
+    theta += [68.5, 0.3, 37.2, 46.2, 22.2, 112.1, 34.0, 17.1, 38.6]
+    renderer = SceneRenderer(model, noise=KinectNoise(torso=False))
+    depth, labels = renderer.render(theta, None, np.random.default_rng(0), labels=True)
+    seg = segment_hand(DepthFrame(depth, KINECT_V1))
+    assert len(seg.info["candidates"]) == 2
+    assert any("rejected" in c for c in seg.info["candidates"])
+    hand = (labels == HAND) & (depth > 0)
+    assert (hand & seg.mask).sum() / hand.sum() >= 0.9
+    assert (seg.mask & (labels == FOREARM)).sum() < 0.05 * seg.mask.sum()
