@@ -140,7 +140,7 @@ def single_frames(model: HandModel, n: int, seed: int) -> None:
         # end to end: handviz.depth's segmentation, then the fit
         try:
             seg = segment_hand(frame)
-            depth = SegmentedDepth(seg.depth, seg.mask, KINECT_V1)
+            depth = SegmentedDepth.of(seg, KINECT_V1)  # as `handviz fit` passes it
             result, cpu, wall = timed(fit_frame, seg.points, model, depth=depth)
             errors["segmented"].append(np.linalg.norm(result.joints - truth, axis=1).mean())
         except (FitError, SegmentationError):

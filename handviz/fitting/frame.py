@@ -27,6 +27,7 @@ from handviz.fitting.observation import ImageEvidence, Observation
 from handviz.fitting.results import FitError, FitResult
 from handviz.fitting.settings import FitSettings
 from handviz.fitting.solvers import gauss_newton, hybrid_search
+from handviz.fitting.solvers.hybrid import RIGID, select_diverse
 from handviz.model import HandModel
 from handviz.model.parameters import INDEX, LOWER, UPPER, ParameterError, prepare_theta
 
@@ -189,6 +190,35 @@ def global_starts(data: ModelData, obs: Observation, rng: np.random.Generator) -
     return place_wrists(data, starts.reshape(-1, 21), obs.centroid)
 
 
+#: rolls of the hand about the arm's axis tried from a segmentation's arm axis (degrees)
+_ARM_ROLLS = np.arange(0.0, 360.0, 20.0)
+
+
+def arm_orientations(arm_axis: np.ndarray) -> np.ndarray:
+    """Orientations (N, 3: yaw, pitch, roll) inside the ranges whose finger axis (hand y) is
+    ``arm_axis`` (world, wrist towards the fingers), turned about it every 20 degrees."""
+    y = np.asarray(arm_axis, dtype=float)
+    y = y / max(np.linalg.norm(y), 1e-9)
+    helper = np.array([0.0, 0.0, 1.0]) if abs(y[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    x = np.cross(y, helper)
+    x /= np.linalg.norm(x)
+    base = np.stack([x, y, np.cross(x, y)], axis=1)  # columns: the hand's x, y, z
+    turns = Rotation.from_rotvec(np.deg2rad(_ARM_ROLLS)[:, None] * y[None]).as_matrix()
+    roll, yaw, pitch = Rotation.from_matrix(turns @ base).as_euler("zxy", degrees=True).T
+    angles = np.stack([yaw, pitch, roll], axis=1)
+    inside = np.all((angles >= LOWER[_ANGLES]) & (angles <= UPPER[_ANGLES]), axis=1)
+    return angles[inside]
+
+
+def arm_starts(data: ModelData, obs: Observation, arm_axis: np.ndarray) -> np.ndarray:
+    """Starting poses (N, 21) along the segmentation's arm axis, open and half closed."""
+    orient = arm_orientations(arm_axis)
+    fingers = _finger_sets()
+    starts = np.repeat(fingers[None], len(orient), axis=0)
+    starts[:, :, _ANGLES] = orient[:, None, :]
+    return place_wrists(data, starts.reshape(-1, 21), obs.centroid)
+
+
 def search_box(centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The finite box of the swarm: the ranges, and the wrist within a span of ``centre``."""
     lo, hi = LOWER.copy(), UPPER.copy()
@@ -209,10 +239,12 @@ def finger_restarts(
     energy: Energy, theta: np.ndarray, settings: FitSettings, iterations: int = 5, passes: int = 3
 ) -> tuple[np.ndarray, int]:
     """Try each finger afresh, open, half and fully flexed, the rest as found, and keep the
-    best; again while that helps (one finger at a time, as a swarm settles the hand but can
-    leave a finger or two in a wrong basin, curled where it is straight)."""
+    best; again while that helps (a swarm settles the hand but can leave fingers in wrong
+    basins, curled where they are straight). The fingers' points hardly overlap, so every
+    finger that found a better basin is also tried in one pose together with the others."""
     cost = float(energy.cost(theta[None])[0])
     done = 0
+    n_flex = len(_FINGER_FLEXIONS)
     for _ in range(passes):
         candidates = []
         for group in _FINGER_GROUPS:
@@ -225,10 +257,26 @@ def finger_restarts(
             energy, np.array(candidates), LOWER, UPPER, iterations, settings.tolerance
         )
         done += res.iterations
-        best = int(np.argmin(res.costs))
-        if res.costs[best] >= cost * (1.0 - 1e-3):
+        per_finger = res.costs.reshape(len(_FINGER_GROUPS), n_flex)
+        better = per_finger.min(axis=1) < cost * (1.0 - 1e-3)
+        if not better.any():
             break
-        theta, cost = res.thetas[best], float(res.costs[best])
+        best = int(np.argmin(res.costs))
+        trial, trial_cost = res.thetas[best], float(res.costs[best])
+        if better.sum() > 1:
+            combined = theta.copy()
+            for g in np.flatnonzero(better):
+                pick = g * n_flex + int(np.argmin(per_finger[g]))
+                combined[_FINGER_GROUPS[g]] = res.thetas[pick, _FINGER_GROUPS[g]]
+            both = gauss_newton(
+                energy, combined[None], LOWER, UPPER, iterations, settings.tolerance
+            )
+            done += both.iterations
+            if both.costs[0] < trial_cost:
+                trial, trial_cost = both.thetas[0], float(both.costs[0])
+        if trial_cost >= cost * (1.0 - 1e-3):
+            break
+        theta, cost = trial, trial_cost
     return theta, done
 
 
@@ -249,8 +297,12 @@ def global_search(
     obs: Observation,
     settings: FitSettings,
     extra_starts: np.ndarray | None = None,
+    arm_axis: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float, int, bool]:
     """The hybrid search on a sparser subset of the points, polished on the full subset.
+
+    ``arm_axis``: the forearm's direction (world, towards the fingers) if the segmentation saw
+    one; starts along it all go on past the rigid stage.
 
     Returns the pose, its energy (without a temporal term), iterations and convergence.
     """
@@ -270,6 +322,34 @@ def global_search(
     if extra_starts is not None:
         starts = np.concatenate([np.atleast_2d(extra_starts), starts])
     lo, hi = search_box(starts[:, :3].mean(axis=0))
+    along_arm = np.zeros(len(starts), bool)
+    if arm_axis is not None:
+        arm = arm_starts(data, obs, arm_axis)
+        starts = np.concatenate([starts, arm])
+        along_arm = np.concatenate([along_arm, np.ones(len(arm), bool)])
+    # successive halving on the coarse energy: every start a rigid step or two, the better
+    # part a few steps in all parameters; the right basin, with its fingers still wrong,
+    # often ranks poorly after the rigid steps alone
+    screen = 0
+    if settings.screen_iterations and len(starts) > settings.starts:
+        res = gauss_newton(
+            rigid_energy,
+            starts,
+            lo,
+            hi,
+            settings.rigid_iterations,
+            settings.tolerance,
+            free=RIGID,
+        )
+        # the best by rigid cost, and every start along the arm (the fingers' axis is known
+        # there, so the rigid cost says little about which roll is right)
+        ranked = np.argsort(np.where(along_arm, -np.inf, res.costs))
+        starts = res.thetas[ranked[: max(settings.starts, int(along_arm.sum()))]]
+        res = gauss_newton(
+            rigid_energy, starts, lo, hi, settings.screen_iterations, settings.tolerance
+        )
+        starts = res.thetas[np.argsort(res.costs)[: settings.screen_keep]]
+        screen = settings.rigid_iterations + settings.screen_iterations
     found = hybrid_search(
         search_energy,
         starts,
@@ -279,19 +359,35 @@ def global_search(
         particles=settings.particles,
         generations=settings.generations,
         steps_per_generation=settings.steps_per_generation,
+        start_iterations=settings.start_iterations,
         refine_iterations=0,
         tolerance=settings.tolerance,
         features=rotation_features,
         min_distance=_DISTINCT_ROTATION,
         rigid_energy=rigid_energy,
         keep_after_rigid=settings.starts,
+        rigid_iterations=0 if screen else settings.rigid_iterations,
     )
-    theta, more = finger_restarts(search_energy, found.theta, settings)
+    # the swarm settles the hand but may leave fingers in wrong basins, and its winner need
+    # not be the pose whose fingers, tried afresh, explain the points best: try a few
+    pick = select_diverse(
+        found.candidate_costs,
+        rotation_features(found.candidates),
+        max(settings.finger_candidates, 1),
+        _DISTINCT_ROTATION,
+    )
+    theta, cost, more = found.theta, np.inf, 0
+    for candidate in found.candidates[pick]:
+        fixed, iterations = finger_restarts(search_energy, candidate, settings)
+        more += iterations
+        fixed_cost = float(search_energy.cost(fixed[None])[0])
+        if fixed_cost < cost:
+            theta, cost = fixed, fixed_cost
     energy = build_energy(data, obs, settings)
     final = gauss_newton(
         energy, theta[None], LOWER, UPPER, settings.refine_iterations, settings.tolerance
     )
-    iterations = found.iterations + more + final.iterations
+    iterations = screen + found.iterations + more + final.iterations
     return final.thetas[0], float(final.costs[0]), iterations, bool(final.converged[0])
 
 
@@ -395,7 +491,8 @@ def fit_frame(
         )
         theta, cost, iters, conv = res.thetas[0], res.costs[0], res.iterations, res.converged[0]
     else:
-        theta, cost, iters, conv = global_search(data, obs, settings)
+        arm_axis = getattr(depth, "arm_axis", None)
+        theta, cost, iters, conv = global_search(data, obs, settings, arm_axis=arm_axis)
     return make_result(
         data,
         theta,

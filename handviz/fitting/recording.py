@@ -36,11 +36,26 @@ Progress = Callable[[int, int], None]
 
 @dataclass(frozen=True)
 class SegmentedDepth:
-    """The segmented depth image the model-to-data term reads: depth, hand mask, intrinsics."""
+    """The segmented depth image the model-to-data term reads: depth, hand mask, intrinsics;
+    optionally the forearm's direction the segmentation found (``arm_axis``, world, towards
+    the fingers), which a fit from no pose starts from."""
 
     depth: np.ndarray
     mask: np.ndarray
     intrinsics: object
+    arm_axis: np.ndarray | None = None
+
+    @classmethod
+    def of(cls, segment, intrinsics: object) -> SegmentedDepth:
+        """From a handviz.depth HandSegment; the arm axis only where the segmentation cut at a
+        wrist (it saw a forearm)."""
+        axis = segment.info.get("axis") if segment.info.get("wrist") is not None else None
+        return cls(
+            segment.depth,
+            segment.mask,
+            intrinsics,
+            None if axis is None else np.asarray(axis, dtype=float),
+        )
 
 
 def fit_depth_frame(
@@ -53,7 +68,7 @@ def fit_depth_frame(
     from handviz.depth.segmentation import segment_hand
 
     segment = segment_hand(frame)
-    depth = SegmentedDepth(segment.depth, segment.mask, frame.intrinsics)
+    depth = SegmentedDepth.of(segment, frame.intrinsics)
     if tracker is not None:
         return tracker.update(segment.points, depth)
     return fit_frame(segment.points, model, depth=depth, settings=settings)

@@ -50,15 +50,27 @@ class FitSettings:
     tolerance: float = 1e-4
 
     # -- global search (particle swarm with Gauss-Newton steps) ----------------------------
-    particles: int = 32
-    generations: int = 6
+    #: of the starting poses (about 260 orientation hypotheses x finger sets), aligned rigidly
+    #: on half the search points, this many go on to a full alignment before the swarm (the
+    #: rigid cost, with the fingers still wrong, ranks the right basin poorly: keep many)
+    starts: int = 96
+    #: Gauss-Newton iterations of the rigid alignment
+    rigid_iterations: int = 2
+    #: with screen_iterations > 0, the kept starts first take this many iterations in all
+    #: parameters on the coarse points, and the best screen_keep of them go on
+    screen_iterations: int = 3
+    screen_keep: int = 40
+    #: Gauss-Newton iterations of the full alignment before the swarm
+    start_iterations: int = 4
+    #: the swarm: the best distinct starts after it
+    particles: int = 12
+    generations: int = 2
     #: Gauss-Newton steps each particle takes in each generation of the hybrid
-    steps_per_generation: int = 2
-    #: of the starting poses (about 240 orientation hypotheses x finger sets), aligned rigidly
-    #: on half the search points, this many go on to a full alignment before the swarm
-    starts: int = 48
+    steps_per_generation: int = 4
+    #: this many of the swarm's best distinct particles try each finger afresh; the best wins
+    finger_candidates: int = 2
     #: the search measures data-to-model on this many of the subset's points
-    search_points: int = 200
+    search_points: int = 140
 
     # -- tracking --------------------------------------------------------------------------
     #: a fit whose mean data-to-model residual exceeds this is a failure (mm)

@@ -158,3 +158,41 @@ def test_settings_are_checked():
     with pytest.raises(ValueError, match="scale_range"):
         FitSettings(scale_range=(1.2, 0.9))
     assert FitSettings().replace(particles=8).particles == 8
+
+
+def test_finger_restarts_mend_several_fingers_in_one_pass(model):
+    from handviz.fitting.frame import build_energy, finger_restarts, model_data, observe
+
+    pts, depth, mask = frame(model, POSE)
+    settings = FitSettings()
+    image = type("Seg", (), {"depth": depth, "mask": mask, "intrinsics": KINECT})()
+    energy = build_energy(model_data(model), observe(pts, image, settings), settings)
+    wrong = POSE.copy()
+    wrong[[9, 11]] = [85.0, 110.0]  # index curled, ring and little too
+    wrong[[15, 17, 18, 20]] = [90.0, 110.0, 90.0, 110.0]
+    theta, _ = finger_restarts(energy, wrong, settings, passes=1)
+    error = np.linalg.norm(
+        model.forward_batch(theta[None])[0] - model.forward_batch(POSE[None])[0], axis=1
+    )
+    assert error.max() < 3.0
+
+
+def test_arm_orientations_point_the_fingers_along_the_arm():
+    from scipy.spatial.transform import Rotation
+
+    from handviz.fitting.frame import arm_orientations
+
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        truth = rng.uniform(LOWER[3:6], UPPER[3:6])  # yaw, pitch, roll inside the ranges
+        true_rot = Rotation.from_euler("zxy", truth[[2, 0, 1]], degrees=True)
+        axis = true_rot.as_matrix()[:, 1]  # the fingers' direction
+        angles = arm_orientations(axis)
+        assert np.all((angles >= LOWER[3:6]) & (angles <= UPPER[3:6]))
+        rot = Rotation.from_euler("zxy", angles[:, [2, 0, 1]], degrees=True)
+        np.testing.assert_allclose(
+            rot.as_matrix()[:, :, 1], np.tile(axis, (len(angles), 1)), atol=1e-9
+        )
+        # turned about the arm every 20 degrees: one lies near the truth (by 10 degrees, more
+        # where the next one falls outside the ranges)
+        assert np.degrees((rot * true_rot.inv()).magnitude()).min() <= 20.0

@@ -44,6 +44,10 @@ class HybridResult:
     cost: float
     iterations: int
     converged: bool
+    #: (N, 21) every particle's best pose, and (N,) its cost: the runners-up, for a caller
+    #: that refines more than the winner
+    candidates: np.ndarray | None = None
+    candidate_costs: np.ndarray | None = None
 
 
 def hybrid_search(
@@ -104,13 +108,14 @@ def hybrid_search(
         swarm = particle_swarm(
             energy.cost, x, lower, upper, generations, rng, local_step=local_step
         )
-        best = swarm.best
+        x, costs = swarm.particles, swarm.costs
         iterations += (generations + 1) * steps_per_generation
     else:
-        best = x[0]
+        costs = energy.cost(x)
+    best = x[int(np.argmin(costs))]
     if not refine_iterations:
-        return HybridResult(best, float(energy.cost(best[None])[0]), iterations, False)
+        return HybridResult(best, float(costs.min()), iterations, False, x, costs)
     final = gauss_newton(energy, best[None], lower, upper, refine_iterations, tolerance)
     iterations += final.iterations
     converged = bool(final.converged[0])
-    return HybridResult(final.thetas[0], float(final.costs[0]), iterations, converged)
+    return HybridResult(final.thetas[0], float(final.costs[0]), iterations, converged, x, costs)
