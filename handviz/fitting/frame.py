@@ -236,12 +236,18 @@ _FINGER_FLEXIONS = (0.0, 0.45, 0.9)
 
 
 def finger_restarts(
-    energy: Energy, theta: np.ndarray, settings: FitSettings, iterations: int = 5, passes: int = 3
+    energy: Energy,
+    theta: np.ndarray,
+    settings: FitSettings,
+    iterations: int = 5,
+    passes: int = 3,
+    together: bool = False,
 ) -> tuple[np.ndarray, int]:
     """Try each finger afresh, open, half and fully flexed, the rest as found, and keep the
     best; again while that helps (a swarm settles the hand but can leave fingers in wrong
-    basins, curled where they are straight). The fingers' points hardly overlap, so every
-    finger that found a better basin is also tried in one pose together with the others."""
+    basins, curled where they are straight). ``together``: the fingers' points hardly
+    overlap, so every finger that found a better basin is also tried in one pose with the
+    others (a fit from nothing may have several wrong; tracking rarely more than one)."""
     cost = float(energy.cost(theta[None])[0])
     done = 0
     n_flex = len(_FINGER_FLEXIONS)
@@ -263,7 +269,7 @@ def finger_restarts(
             break
         best = int(np.argmin(res.costs))
         trial, trial_cost = res.thetas[best], float(res.costs[best])
-        if better.sum() > 1:
+        if together and better.sum() > 1:
             combined = theta.copy()
             for g in np.flatnonzero(better):
                 pick = g * n_flex + int(np.argmin(per_finger[g]))
@@ -378,7 +384,7 @@ def global_search(
     )
     theta, cost, more = found.theta, np.inf, 0
     for candidate in found.candidates[pick]:
-        fixed, iterations = finger_restarts(search_energy, candidate, settings)
+        fixed, iterations = finger_restarts(search_energy, candidate, settings, together=True)
         more += iterations
         fixed_cost = float(search_energy.cost(fixed[None])[0])
         if fixed_cost < cost:

@@ -53,13 +53,13 @@ class FitSettings:
     #: of the starting poses (about 260 orientation hypotheses x finger sets), aligned rigidly
     #: on half the search points, this many go on to a full alignment before the swarm (the
     #: rigid cost, with the fingers still wrong, ranks the right basin poorly: keep many)
-    starts: int = 96
+    starts: int = 80
     #: Gauss-Newton iterations of the rigid alignment
     rigid_iterations: int = 2
     #: with screen_iterations > 0, the kept starts first take this many iterations in all
     #: parameters on the coarse points, and the best screen_keep of them go on
     screen_iterations: int = 3
-    screen_keep: int = 40
+    screen_keep: int = 32
     #: Gauss-Newton iterations of the full alignment before the swarm
     start_iterations: int = 4
     #: the swarm: the best distinct starts after it

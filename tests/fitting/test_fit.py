@@ -170,7 +170,7 @@ def test_finger_restarts_mend_several_fingers_in_one_pass(model):
     wrong = POSE.copy()
     wrong[[9, 11]] = [85.0, 110.0]  # index curled, ring and little too
     wrong[[15, 17, 18, 20]] = [90.0, 110.0, 90.0, 110.0]
-    theta, _ = finger_restarts(energy, wrong, settings, passes=1)
+    theta, _ = finger_restarts(energy, wrong, settings, passes=1, together=True)
     error = np.linalg.norm(
         model.forward_batch(theta[None])[0] - model.forward_batch(POSE[None])[0], axis=1
     )
