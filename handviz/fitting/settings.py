@@ -80,7 +80,7 @@ class FitSettings:
     outlier_mm: float = 15.0
     #: ... or, in tracking, whose mean residual jumps to this many times the recent mean (and
     #: above 4 mm): a sudden jump is a lost hand, a slow rise a hard pose
-    failure_jump: float = 3.0
+    failure_jump: float = 2.0
     #: the global search's pose replaces the tracked one if its energy is below this fraction
     recovery_gain: float = 0.7
     #: tracking tries each finger afresh when more than finger_check_share of the points are
