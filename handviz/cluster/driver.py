@@ -10,11 +10,11 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from handviz.cluster.chunks import Chunk, needs_repair, plan_chunks, stitch
-from handviz.cluster.task import ChunkResult, open_frames
+from handviz.cluster.task import ChunkResult, count_frames
 from handviz.fitting.recording import FILE_VERSION, summarize, write_fit_file
 from handviz.fitting.settings import FitSettings
 
@@ -83,7 +83,12 @@ class RunReport:
     repairs: int = 0  # chunks fitted again from the previous chunk's pose (see chunks.py)
     task_fit_seconds: float = 0.0  # the time tasks spent fitting, summed over tasks
     task_cpu_seconds: float = 0.0  # the CPU time the tasks' processes had meanwhile
+    task_thread_cpu_seconds: float = 0.0  # the CPU time of the threads that ran them
     wall_seconds: float = 0.0
+    started_at: float = 0.0  # time.time() when the run began and ended
+    finished_at: float = 0.0
+    #: the results that came back, without their frames: where and when each task ran
+    timings: list[ChunkResult] = field(default_factory=list)
 
     @property
     def failed(self) -> list[Outcome]:
@@ -124,13 +129,14 @@ class _Run:
     def __init__(self, engine, options: dict, on_outcome):
         self.engine, self.options, self.on_outcome = engine, options, on_outcome
         self.started = time.perf_counter()
+        self.report = RunReport([], started_at=time.time())
         self.plans: dict[int, list[Chunk]] = {}
         self.results: dict[int, list[ChunkResult | None]] = {}
         self.handles: dict = {}  # engine handle -> (recording, chunk)
         self.attempts: dict[tuple[int, int], int] = {}
         self.initial: dict[tuple[int, int], object] = {}  # pose a repaired chunk tracks on from
         self.done_in_chunk: dict[tuple[int, int], int] = {}
-        self.report = RunReport([])
+        self.collected: set[tuple[int, int]] = set()  # chunks whose result is in
 
     def finish(self, outcome: Outcome, status: str, error: str | None = None) -> None:
         outcome.status, outcome.error = status, error
@@ -142,7 +148,7 @@ class _Run:
         self.report.outcomes = [Outcome(r, Path(o)) for r, o in zip(recordings, outs, strict=True)]
         for r, outcome in enumerate(self.report.outcomes):
             try:
-                n = len(open_frames(outcome.recording))
+                n = count_frames(outcome.recording)
             except (ValueError, OSError) as exc:
                 self.finish(outcome, "failed", str(exc))
                 continue
@@ -158,6 +164,7 @@ class _Run:
         chunk = self.plans[r][k]
         self.attempts[r, k] = self.attempts.get((r, k), 0) + 1
         self.done_in_chunk[r, k] = 0  # a re-run chunk starts again from 0
+        self.collected.discard((r, k))
         self.report.tasks += 1
         recording = self.report.outcomes[r].recording
         options = self.options
@@ -203,14 +210,17 @@ class _Run:
                         self.collect(handle, *self.handles.pop(handle))
                 for key, done in self.engine.progress():
                     r, k = map(int, key.split("-"))
-                    if (r, k) in self.done_in_chunk:
-                        self.done_in_chunk[r, k] = done
+                    # a report may arrive after its chunk's result (Dask events travel
+                    # apart from results): it must not step the count back
+                    if (r, k) in self.done_in_chunk and (r, k) not in self.collected:
+                        self.done_in_chunk[r, k] = max(self.done_in_chunk[r, k], done)
                 if on_progress is not None:
                     on_progress(self.frames_done())
         finally:
             for handle in list(self.handles):
                 self.engine.cancel(handle)
         self.report.wall_seconds = time.perf_counter() - self.started
+        self.report.finished_at = time.time()
 
     def collect(self, handle, r: int, k: int) -> None:
         outcome = self.report.outcomes[r]
@@ -232,9 +242,12 @@ class _Run:
             return
         chunk = self.plans[r][k]
         self.done_in_chunk[r, k] = chunk.stop - chunk.start
+        self.collected.add((r, k))
         self.results[r][k] = result
         self.report.task_fit_seconds += result.fit_seconds
         self.report.task_cpu_seconds += result.cpu_seconds
+        self.report.task_thread_cpu_seconds += result.thread_cpu_seconds
+        self.report.timings.append(replace(result, frames=[]))
         if all(x is not None for x in self.results[r]):
             self.review(r)
 
