@@ -104,7 +104,10 @@ def test_a_report_arriving_after_its_result_does_not_step_the_count_back(recordi
     assert report.outcomes[0].status == "fitted"
     assert seen[-1] == FRAMES and seen == sorted(seen)
     # each task's timing is kept, without its frames (they are in the file)
-    assert len(report.timings) == report.tasks == 2
-    assert [(t.start, t.stop, t.frames) for t in report.timings] == [(0, 5, []), (4, 10, [])]
+    # (a second chunk whose global start disagrees with the first chunk's tracking is fitted
+    # again from there: one more task, frames 5 to 10)
+    assert len(report.timings) == report.tasks == 2 + report.repairs
+    planned = [(0, 5, []), (4, 10, [])] + [(5, 10, [])] * report.repairs
+    assert [(t.start, t.stop, t.frames) for t in report.timings] == planned
     assert report.started_at <= min(t.started_at for t in report.timings)
     assert max(t.finished_at for t in report.timings) <= report.finished_at
