@@ -38,16 +38,16 @@ def main() -> None:
     model = HandModel()
     one = random_poses(1)[0]
     single_calls = 20000
-    model.forward(one)
+    t_first = time.perf_counter()
+    model.forward(one)  # loads (or, the first time, compiles) the numba kernels
+    t_first = time.perf_counter() - t_first
     t_single = best_of(lambda: [model.forward(one) for _ in range(single_calls)], 3) / single_calls
     mapping = dict(zip(model.parameter_names, one.tolist(), strict=True))
     t_mapping = best_of(lambda: [model.forward(mapping) for _ in range(single_calls)], 3)
     t_mapping /= single_calls
 
     batch = random_poses(100_000)
-    t_first = time.perf_counter()
-    model.forward_batch(batch[:1])  # loads (or, the first time, compiles) the numba kernel
-    t_first = time.perf_counter() - t_first
+    model.forward_batch(batch[:1])
     t_batch = best_of(lambda: model.forward_batch(batch), 5)
     t_frames = best_of(lambda: model.frames_batch(batch), 3)
     rate = len(batch) / t_batch
@@ -60,7 +60,9 @@ def main() -> None:
         f"forward_batch 100k      {t_batch * 1e3:8.1f} ms   {rate:,.0f} poses/s   "
         f"goal >= 1,000,000   ratio {rate / 1e6:.2f}"
     )
-    print(f"forward_batch first call {t_first * 1e3:8.1f} ms (numba kernel from cache or compiled)")
+    print(
+        f"first call              {t_first * 1e3:8.1f} ms (numba kernels: from cache, or compiled)"
+    )
     frames_rate = len(batch) / t_frames
     print(
         f"frames_batch 100k       {t_frames * 1e3:8.1f} ms   {frames_rate:,.0f} poses/s (15 frames)"

@@ -30,6 +30,7 @@ import argparse
 import os
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +50,27 @@ NYU_FRAMES = 80_000
 
 def load() -> str:
     return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+# A CPU-bound loop with no memory traffic: what this machine gives two processes at once.
+_SPIN = "import time\nt = time.perf_counter()\ns = 0\nfor i in range(12_000_000): s += i\n"
+
+
+def machine_ceiling(repeats: int = 3) -> tuple[float, float, float]:
+    """Seconds for the loop alone, then two copies at once (wall), and 2 * alone / pair: the
+    speedup two workers could reach here if they shared nothing (best of ``repeats``)."""
+    import subprocess
+
+    def run(copies: int) -> float:
+        t = time.perf_counter()
+        procs = [subprocess.Popen([sys.executable, "-c", _SPIN]) for _ in range(copies)]
+        for proc in procs:
+            proc.wait()
+        return time.perf_counter() - t
+
+    alone = min(run(1) for _ in range(repeats))
+    pair = min(run(2) for _ in range(repeats))
+    return alone, pair, 2 * alone / pair
 
 
 def make_recordings(folder: Path, count: int, frames: int) -> list[Path]:
@@ -190,6 +212,11 @@ def main() -> int:
     ap.add_argument("--chunk-test-frames", type=int, default=40)
     args = ap.parse_args()
     print(f"machine: {os.cpu_count()} CPUs, {load()}; shared with other work, figures are noisy")
+    alone, pair, ceiling = machine_ceiling()
+    print(
+        f"machine ceiling: a pure-Python loop takes {alone:.2f} s alone, {pair:.2f} s as two "
+        f"copies at once: two processes get {ceiling:.2f}x one (the bound for any engine)"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         recordings = make_recordings(tmp, args.recordings, args.frames)

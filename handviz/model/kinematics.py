@@ -15,10 +15,12 @@ N2 = Rx(dip), N1 = Tr(-q); j, m, q the rest positions of the finger's MCP, PIP a
 
 Three paths compute it:
 - :func:`factor_chain` lists one segment's factors with their numbers (for teaching views);
-- :func:`segment_frames` multiplies the same factors, batched over poses and fingers;
+- :func:`segment_frames` multiplies the same factors regrouped as rotations about the joints'
+  rest positions, for any number of poses;
 - :func:`joint_positions` is the batch path for joint positions: the same products with the
-  translations and the x/z rotations multiplied out by hand, in one compiled loop, so a million
-  poses take well under a second. The tests hold all three equal.
+  translations and the x/z rotations multiplied out by hand.
+The last two are compiled loops (:mod:`handviz.model.fk_kernels`), so a million poses take
+about a second or less. The tests hold all three equal.
 """
 
 from __future__ import annotations
@@ -216,7 +218,6 @@ class _ChainConstants:
     rest_joints: np.ndarray  # (20, 3) in JOINT_NAMES order
     joint_segment: np.ndarray  # (20,) index into SEGMENT_NAMES of the segment carrying the joint
     rest_joints_h: np.ndarray  # (20, 4, 1) homogeneous rest joints
-    centres: np.ndarray  # (14, 3) rotation centres: j of 5 fingers, m of 5, q of I, M, R, L
 
 
 def chain_constants(geometry: HandGeometry) -> _ChainConstants:
@@ -244,85 +245,26 @@ def chain_constants(geometry: HandGeometry) -> _ChainConstants:
         rest_joints=rest_joints,
         joint_segment=np.array([SEGMENT_NAMES.index(seg_of[name]) for name in JOINT_NAMES]),
         rest_joints_h=np.concatenate([rest_joints, np.ones((20, 1))], axis=1)[:, :, None],
-        centres=np.concatenate([j, m, q]),
     )
-
-
-# The 22 elementary rotations of the seed's products, in one stack: T5 Ry(pitch), T6 Rx(yaw),
-# T7 Rz(roll); then per finger T2 Rx(mcp_x) (5), T3 Rz(mcp_z) (5), P2 Rx(pip or dip_T) (5) and
-# N2 Rx(dip) (4, dip = 2/3 pip). Built with a few indexed writes, whatever the number of poses.
-_ELEM_AXES = "yxz" + "x" * 5 + "z" * 5 + "x" * 5 + "x" * 4
-_ELEM_SOURCE = np.array([_PITCH, _YAW, _ROLL, *_MCP_X, *_MCP_Z, *_THIRD, *_THIRD[1:]])
-_ELEM_FACTOR = np.array([1.0] * 18 + [DIP_PER_PIP] * 4) * (np.pi / 180.0)
-# (row, col) of cos, sin and -sin in each axis's 3x3 matrix, and of the 1 on the axis
-_AXIS_SLOTS = {
-    "x": ((1, 1), (2, 2), (2, 1), (1, 2), (0, 0)),
-    "y": ((0, 0), (2, 2), (0, 2), (2, 0), (1, 1)),
-    "z": ((0, 0), (1, 1), (1, 0), (0, 1), (2, 2)),
-}
-
-
-def _entry_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Where cos, sin and -sin of each elementary angle go in the flat (22 * 9) stack."""
-    flat, source, sign, ones = [], [], [], []
-    for e, axis in enumerate(_ELEM_AXES):
-        c1, c2, s_pos, s_neg, one = _AXIS_SLOTS[axis]
-        for (row, col), src, sgn in (
-            (c1, e, 1),
-            (c2, e, 1),
-            (s_pos, 22 + e, 1),
-            (s_neg, 22 + e, -1),
-        ):
-            flat.append(e * 9 + row * 3 + col)
-            source.append(src)  # index into [cos(22), sin(22)]
-            sign.append(sgn)
-        ones.append(e * 9 + one[0] * 3 + one[1])
-    return np.array(flat), np.array(source), np.array(sign, dtype=float), np.array(ones)
-
-
-_ENTRY_FLAT, _ENTRY_SOURCE, _ENTRY_SIGN, _ONE_FLAT = _entry_tables()
-
-
-def elementary_rotations(thetas: np.ndarray) -> np.ndarray:
-    """The 22 elementary 3x3 rotations of (N, 21) poses: (N, 22, 3, 3)."""
-    n = thetas.shape[0]
-    ang = thetas[:, _ELEM_SOURCE] * _ELEM_FACTOR
-    cos_sin = np.concatenate([np.cos(ang), np.sin(ang)], axis=1)
-    e = np.zeros((n, 22 * 9))
-    e[:, _ONE_FLAT] = 1.0
-    e[:, _ENTRY_FLAT] = cos_sin[:, _ENTRY_SOURCE] * _ENTRY_SIGN
-    return e.reshape(n, 22, 3, 3)
-
-
-# palm, T_proximal, T_distal (the thumb's second level), then proximal, middle, distal of I..L
-_LEVEL_TO_SEGMENT = np.array([0, 1, 6, 2, 7, 11, 3, 8, 12, 4, 9, 13, 5, 10, 14])
 
 
 def segment_frames(thetas: np.ndarray, k: _ChainConstants) -> np.ndarray:
     """World frame of every segment, (N, 15, 4, 4) in ``SEGMENT_NAMES`` order.
 
-    Batched over poses and fingers. Because each finger's joints lie on one line parallel to y,
-    the seed's products regroup into one rotation about each joint's rest position c,
-    Tr(c) R Tr(-c) = [R | c - R c]: T4 T2 T3 T1 = Tr(j) R1 Tr(-j) for the proximal phalanx,
-    T1^-1 P3 P2 P1 = Tr(m) Rx(pip) Tr(-m) for the middle one, and so on. The tree is then three
-    levels of 4x4 products onto the palm frame G = T8 T5 T6 T7.
+    Because each finger's joints lie on one line parallel to y, the seed's products regroup into
+    one rotation about each joint's rest position c, Tr(c) R Tr(-c) = [R | c - R c]:
+    T4 T2 T3 T1 = Tr(j) R1 Tr(-j) for the proximal phalanx (R1 = Rx(mcp_x) Rz(mcp_z)),
+    T1^-1 P3 P2 P1 = Tr(m) Rx(pip) Tr(-m) for the middle one, P1^-1 N3 N2 N1 = Tr(q) Rx(dip) Tr(-q)
+    for the distal one. The tree is then three levels of 4x4 products onto the palm frame
+    G = T8 T5 T6 T7, computed pose by pose in one compiled loop
+    (:func:`handviz.model.fk_kernels.frame_loop`).
     """
-    n = thetas.shape[0]
-    e = elementary_rotations(thetas)
-    # local rotations: R1 = T2 T3 of the 5 fingers, P2 of the 5, N2 of I, M, R, L
-    local_r = np.concatenate([e[:, 3:8] @ e[:, 8:13], e[:, 13:22]], axis=1)
-    local = np.zeros((n, 14, 4, 4))
-    local[..., :3, :3] = local_r
-    local[..., :3, 3] = k.centres - (local_r @ k.centres[:, :, None])[..., 0]
-    local[..., 3, 3] = 1.0
-    g = np.zeros((n, 1, 4, 4))
-    g[:, 0, :3, :3] = e[:, 0] @ e[:, 1] @ e[:, 2]  # T5 T6 T7
-    g[:, 0, :3, 3] = thetas[:, :3]  # T8
-    g[:, 0, 3, 3] = 1.0
-    proximal = g @ local[:, 0:5]
-    second = proximal @ local[:, 5:10]  # middle phalanges, and the thumb's distal
-    distal = second[:, 1:] @ local[:, 10:14]
-    return np.concatenate([g, proximal, second, distal], axis=1)[:, _LEVEL_TO_SEGMENT]
+    from handviz.model.fk_kernels import frame_loop  # numba: loaded on first use
+
+    thetas = np.ascontiguousarray(thetas, dtype=np.float64)
+    out = np.empty((thetas.shape[0], 15, 4, 4))
+    frame_loop(thetas, _MCP_X, _MCP_Z, _THIRD, _YAW_PITCH_ROLL, k.j, k.m, k.q, DIP_PER_PIP, out)
+    return out
 
 
 def joints_from_frames(frames: np.ndarray, k: _ChainConstants) -> np.ndarray:
@@ -337,9 +279,9 @@ def joint_positions(thetas: np.ndarray, k: _ChainConstants) -> np.ndarray:
     in the MCP's rotated frame R1 = Rx(mcp_x) Rz(mcp_z) they sit at (0, vy, vz), with vy, vz
     sums of the phalanx lengths times cosines and sines of the accumulated PIP and DIP flexion;
     the world position is then G (j + vy R1[:, 1] + vz R1[:, 2]) + (x, y, z). One compiled loop
-    over the poses (:mod:`handviz.model.joint_kernel`).
+    over the poses (:mod:`handviz.model.fk_kernels`).
     """
-    from handviz.model.joint_kernel import joint_loop  # numba: loaded on first use
+    from handviz.model.fk_kernels import joint_loop  # numba: loaded on first use
 
     thetas = np.ascontiguousarray(thetas, dtype=np.float64)
     out = np.empty((thetas.shape[0], 20, 3))

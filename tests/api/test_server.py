@@ -142,9 +142,9 @@ def test_startup_loads_the_batch_kernel_and_freezes_the_heap_before_any_request(
         "import gc, sys\n"
         "from handviz.api import create_app\n"
         "from handviz.api.server import start_in_thread\n"
-        "assert 'handviz.model.joint_kernel' not in sys.modules\n"
+        "assert 'handviz.model.fk_kernels' not in sys.modules\n"
         "handle = start_in_thread(create_app(), port=0)\n"
-        "print('handviz.model.joint_kernel' in sys.modules, gc.get_freeze_count() > 0)\n"
+        "print('handviz.model.fk_kernels' in sys.modules, gc.get_freeze_count() > 0)\n"
         "handle.stop()\n"
     )
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
