@@ -15,6 +15,21 @@ import numpy as np
 _DEG = np.pi / 180.0
 
 
+@numba.njit(cache=True, inline="always")
+def _palm_rotation(t, yaw_pitch_roll):
+    """The 9 entries, row by row, of G = Ry(pitch) Rx(yaw) Rz(roll) (T5 T6 T7) of pose t."""
+    yaw = t[yaw_pitch_roll[0]] * _DEG
+    pitch = t[yaw_pitch_roll[1]] * _DEG
+    roll = t[yaw_pitch_roll[2]] * _DEG
+    cy, sy, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
+    cr, sr = np.cos(roll), np.sin(roll)
+    return (
+        cp * cr + sp * sy * sr, -cp * sr + sp * sy * cr, sp * cy,
+        cy * sr, cy * cr, -sy,
+        -sp * cr + cp * sy * sr, sp * sr + cp * sy * cr, cp * cy,
+    )  # fmt: skip
+
+
 @numba.njit(cache=True, nogil=True)
 def joint_loop(
     thetas: np.ndarray,  # (N, 21) in the seed's order, degrees and mm
@@ -29,17 +44,7 @@ def joint_loop(
 ) -> None:
     for i in range(thetas.shape[0]):
         t = thetas[i]
-        # G = Ry(pitch) Rx(yaw) Rz(roll) (T5 T6 T7), written out
-        yaw, pitch, roll = (
-            t[yaw_pitch_roll[0]] * _DEG,
-            t[yaw_pitch_roll[1]] * _DEG,
-            t[yaw_pitch_roll[2]] * _DEG,
-        )
-        cy, sy, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
-        cr, sr = np.cos(roll), np.sin(roll)
-        g00, g01, g02 = cp * cr + sp * sy * sr, -cp * sr + sp * sy * cr, sp * cy
-        g10, g11, g12 = cy * sr, cy * cr, -sy
-        g20, g21, g22 = -sp * cr + cp * sy * sr, sp * sr + cp * sy * cr, cp * cy
+        g00, g01, g02, g10, g11, g12, g20, g21, g22 = _palm_rotation(t, yaw_pitch_roll)
         tx, ty, tz = t[0], t[1], t[2]  # T8
         o = out[i]
         o[0, 0], o[0, 1], o[0, 2] = tx, ty, tz  # the wrist
@@ -102,18 +107,11 @@ def frame_loop(
     for i in range(thetas.shape[0]):
         t = thetas[i]
         f = out[i]
-        yaw, pitch, roll = (
-            t[yaw_pitch_roll[0]] * _DEG,
-            t[yaw_pitch_roll[1]] * _DEG,
-            t[yaw_pitch_roll[2]] * _DEG,
-        )
-        cy, sy, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
-        cr, sr = np.cos(roll), np.sin(roll)
         # the palm: G = T8 T5 T6 T7 = [Ry(pitch) Rx(yaw) Rz(roll) | (x, y, z)]
         g = f[0]
-        g[0, 0], g[0, 1], g[0, 2] = cp * cr + sp * sy * sr, -cp * sr + sp * sy * cr, sp * cy
-        g[1, 0], g[1, 1], g[1, 2] = cy * sr, cy * cr, -sy
-        g[2, 0], g[2, 1], g[2, 2] = -sp * cr + cp * sy * sr, sp * sr + cp * sy * cr, cp * cy
+        (
+            g[0, 0], g[0, 1], g[0, 2], g[1, 0], g[1, 1], g[1, 2], g[2, 0], g[2, 1], g[2, 2]
+        ) = _palm_rotation(t, yaw_pitch_roll)  # fmt: skip
         g[0, 3], g[1, 3], g[2, 3] = t[0], t[1], t[2]
         g[3, 0], g[3, 1], g[3, 2], g[3, 3] = 0.0, 0.0, 0.0, 1.0
         for k in range(5):
