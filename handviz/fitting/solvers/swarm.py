@@ -46,7 +46,9 @@ def particle_swarm(
     v = rng.uniform(-0.5, 0.5, size=x.shape) * vmax
     best_x = x.copy()
     best_c = np.full(len(x), np.inf)
-    for _ in range(generations):
+
+    def evaluate(x: np.ndarray) -> np.ndarray:
+        """Cost the particles (after their local steps, if any); keep each one's best."""
         if local_step is not None:
             x, c = local_step(x)
         else:
@@ -54,18 +56,15 @@ def particle_swarm(
         improved = c < best_c
         best_x[improved] = x[improved]
         best_c[improved] = c[improved]
+        return x
+
+    for _ in range(generations):
+        x = evaluate(x)
         g = best_x[np.argmin(best_c)]
         r1, r2 = rng.random(x.shape), rng.random(x.shape)
         v = CHI * (v + C1 * r1 * (best_x - x) + C2 * r2 * (g - x))
         v = np.clip(v, -vmax, vmax)
         x = np.clip(x + v, lower, upper)
-    # the last move is evaluated too, so no generation's step is wasted
-    if local_step is not None:
-        x, c = local_step(x)
-    else:
-        c = cost(x)
-    improved = c < best_c
-    best_x[improved] = x[improved]
-    best_c[improved] = c[improved]
+    evaluate(x)  # the last move is evaluated too, so no generation's step is wasted
     k = int(np.argmin(best_c))
     return SwarmResult(best_x[k].copy(), float(best_c[k]), best_x, best_c, generations)
