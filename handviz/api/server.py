@@ -23,6 +23,11 @@ _LOOP = "asyncio"
 _HTTP = "httptools"
 
 
+def _config(app, **options) -> uvicorn.Config:
+    """uvicorn's settings for this service, in a thread or as the command."""
+    return uvicorn.Config(app, loop=_LOOP, http=_HTTP, timeout_graceful_shutdown=5, **options)
+
+
 class PortInUseError(OSError):
     """The address is taken (another server listens there)."""
 
@@ -108,15 +113,7 @@ def start_in_thread(
     """
     sock = bind_socket(host, port)
     real_port = sock.getsockname()[1]
-    config = uvicorn.Config(
-        app,
-        loop=_LOOP,
-        http=_HTTP,
-        log_level=log_level,
-        access_log=access_log,
-        lifespan="on",
-        timeout_graceful_shutdown=5,
-    )
+    config = _config(app, log_level=log_level, access_log=access_log, lifespan="on")
     server = uvicorn.Server(config)  # it leaves signals alone outside the main thread
     failure: list[BaseException] = []
 
@@ -154,15 +151,8 @@ def serve(
     sock = bind_socket(host, port)
     real_port = sock.getsockname()[1]
     factory = isinstance(app_or_factory, str)
-    config = uvicorn.Config(
-        app_or_factory,
-        factory=factory,
-        workers=workers,
-        loop=_LOOP,
-        http=_HTTP,
-        log_level="info",
-        access_log=access_log,
-        timeout_graceful_shutdown=5,
+    config = _config(
+        app_or_factory, factory=factory, workers=workers, log_level="info", access_log=access_log
     )
     if on_ready:
         on_ready(url_for(host, real_port))
