@@ -1,8 +1,12 @@
-"""Shared fixtures: the model, random poses inside the ranges, the shared real data."""
+"""Shared fixtures and helpers: the model, random poses inside the ranges, the shared real data,
+a free port, waiting for a condition."""
 
 from __future__ import annotations
 
 import os
+import socket
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +39,23 @@ def random_poses(n: int, seed: int = 0, position_range: float = 300.0) -> np.nda
     lo = np.where(np.isfinite(LOWER), LOWER, -position_range)
     hi = np.where(np.isfinite(UPPER), UPPER, position_range)
     return rng.uniform(lo, hi, size=(n, 21))
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_until(pred: Callable[[], object], timeout: float = 10.0, step: float = 0.02) -> bool:
+    """Poll ``pred`` until it is true or ``timeout`` s pass; its last answer as a bool."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(step)
+    return bool(pred())
 
 
 @pytest.fixture(scope="session")

@@ -12,15 +12,9 @@ import time
 import httpx
 import pytest
 
-from tests.conftest import random_poses
+from tests.conftest import free_port, random_poses
 
 ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def wait_healthy(url: str, proc: subprocess.Popen, timeout: float = 30) -> None:

@@ -11,6 +11,7 @@ import time
 import pytest
 
 from handviz.viewer.browser import CHROMIUM, chromium
+from tests.conftest import wait_until as shared_wait_until
 
 HAND_RECEIVED = (
     "() => window.__viserMutable && window.__viserMutable.nodeRefFromName['/hand/cylinders']"
@@ -119,10 +120,6 @@ def slider_number_box(page, label: str):
     return row.locator("input.mantine-NumberInput-input")
 
 
-def wait_until(pred, timeout: float = 15.0, step: float = 0.05) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(step)
-    return bool(pred())
+def wait_until(pred, timeout: float = 15.0) -> bool:
+    """:func:`tests.conftest.wait_until` with the longer default a software-rendered page needs."""
+    return shared_wait_until(pred, timeout)

@@ -11,7 +11,7 @@ import pytest
 from handviz.viewer.app import ViewerApp, demo_recordings
 from handviz.viewer.backends import discover
 from tests.browser.conftest import open_viewer, wait_until
-from tests.viewer.conftest import free_port
+from tests.conftest import free_port
 
 SHOTS = os.environ.get("HANDVIZ_SCREENSHOTS")
 

@@ -16,7 +16,7 @@ from tests.browser.conftest import (
     sliders,
     wait_until,
 )
-from tests.viewer.conftest import free_port
+from tests.conftest import free_port
 from tests.viewer.fakes import FakeFitter, FakeRecording, fake_backends
 
 SMALL = {"width": 760, "height": 560}

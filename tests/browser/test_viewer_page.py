@@ -31,7 +31,7 @@ from tests.browser.conftest import (
     sliders,
     wait_until,
 )
-from tests.viewer.conftest import free_port
+from tests.conftest import free_port
 from tests.viewer.fakes import FailingSource, FakeFitter, FakeRecording, fake_backends
 
 #: set to a folder to keep the screenshots (the README's come from scripts in benchmarks/)

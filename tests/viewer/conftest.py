@@ -2,27 +2,10 @@
 
 from __future__ import annotations
 
-import socket
-import time
-
 import pytest
 
 from handviz.viewer.app import ViewerApp
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_until(pred, timeout: float = 10.0, step: float = 0.02) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(step)
-    return bool(pred())
+from tests.conftest import free_port
 
 
 @pytest.fixture

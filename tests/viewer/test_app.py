@@ -9,7 +9,7 @@ import trimesh
 from handviz.viewer.backends import Backends
 from handviz.viewer.export import export_bytes
 from handviz.viewer.pose import parse_pose_document
-from tests.viewer.conftest import wait_until
+from tests.conftest import wait_until
 from tests.viewer.fakes import FailingSource, FakeFitter, FakeRecording, fake_backends
 
 

@@ -8,7 +8,7 @@ import pytest
 from handviz.cli import build_parser
 from handviz.viewer.backends import Backends, discover
 from handviz.viewer.commands import start
-from tests.viewer.conftest import free_port
+from tests.conftest import free_port
 from tests.viewer.fakes import FakeRecording, fake_backends
 
 
