@@ -175,21 +175,6 @@ def rows_from_moments(tables: np.ndarray, segments: np.ndarray, q: np.ndarray) -
     return (q[:, :, None, :] @ rows)[:, :, 0, :]
 
 
-_TRIANGLE_START = np.cumsum([0, 6, 5, 4, 3, 2])  # row i of the upper triangle starts here
-_TRIANGLE_TO_FULL = np.array(
-    [_TRIANGLE_START[min(i, j)] + abs(j - i) for i in range(6) for j in range(6)]
-)
-
-
-def _products(q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """(..., 27): the 21 products of the upper triangle of q q^T, then q r."""
-    x = np.empty(r.shape + (27,))
-    for i, start in enumerate(_TRIANGLE_START):
-        np.multiply(q[..., i : i + 1], q[..., i:], out=x[..., start : start + 6 - i])
-    np.multiply(q, r[..., None], out=x[..., 21:])
-    return x
-
-
 @dataclass
 class Rows:
     """Residuals of one energy term and their linearisation.
@@ -208,41 +193,27 @@ class Rows:
             return np.broadcast_to(self.direct, self.r.shape + (21,))
         return rows_from_moments(tables, self.segments, self.q)
 
-    def normal_equations(self, tables: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(J^T J (M, 21, 21), J^T r (M, 21)) without forming J.
+    def add_normal_equations(self, tables: np.ndarray, hess: np.ndarray, grad: np.ndarray):
+        """Add this term's J^T J to ``hess`` (M, 21, 21) and J^T r to ``grad`` (M, 21) without
+        forming J.
 
         Rows on one segment share its table T, so J^T J = sum_s T_s^T (sum_i q_i q_i^T) T_s:
-        the per-row work is the 6x6 outer product, summed per segment by one matmul.
+        the per-row work is the 6x6 outer product (compiled: :mod:`handviz.fitting.kernels`).
         """
         if self.direct is not None:
             j = np.broadcast_to(self.direct, self.r.shape + (21,))
             jt = np.swapaxes(j, 1, 2)
-            return jt @ j, (jt @ self.r[..., None])[..., 0]
-        q, r = self.q, self.r
-        m, n_rows = r.shape
-        n_seg = tables.shape[1]
-        active = q.any(axis=-1)  # rows with a zero Jacobian (inactive samples) add nothing
-        n_active = int(active.sum())
-        if n_active < 0.3 * active.size:
-            # few active rows: gather them and sum per (pose, segment) with bincount
-            pose_index, row_index = np.nonzero(active)
-            seg = self.segments[row_index] if self.segments.ndim == 1 else self.segments[active]
-            key = pose_index * n_seg + seg
-            x = _products(q[active], r[active])
-            sums = np.stack(
-                [np.bincount(key, weights=col, minlength=m * n_seg) for col in x.T], axis=-1
-            ).reshape(m, n_seg, 27)
-        else:
-            x = _products(q, r)
-            if self.segments.ndim == 1:
-                onehot = (self.segments[None, :] == np.arange(n_seg)[:, None]).astype(float)
-            else:
-                onehot = self.segments[:, None, :] == np.arange(n_seg)[None, :, None]
-                onehot = onehot.astype(float)
-            sums = onehot @ x  # (M, 15, 27)
-        c = sums[..., _TRIANGLE_TO_FULL].reshape(m, n_seg, 6, 6)
-        b = sums[..., 21:]
-        tt = np.swapaxes(tables, 2, 3)  # (M, 15, 21, 6)
-        hess = (tt @ c @ tables).sum(axis=1)
-        grad = (tt @ b[..., None])[..., 0].sum(axis=1)
-        return hess, grad
+            hess += jt @ j
+            grad += (jt @ self.r[..., None])[..., 0]
+            return
+        from handviz.fitting.kernels import normal_loop
+
+        segments = np.broadcast_to(self.segments, self.r.shape)
+        normal_loop(
+            np.ascontiguousarray(self.q),
+            np.ascontiguousarray(self.r),
+            np.ascontiguousarray(segments),
+            tables,
+            hess,
+            grad,
+        )

@@ -39,10 +39,6 @@ class FitSettings:
     collision_weight: float = 0.2
     collision_margin_mm: float = 1.0
 
-    #: tracking measures each point against only its this many nearest primitives at the
-    #: frame's start (None: against all 16 in every iteration)
-    candidates: int | None = 3
-
     # -- local solver (damped Gauss-Newton with bounds) ------------------------------------
     track_iterations: int = 6
     refine_iterations: int = 25

@@ -119,9 +119,7 @@ class Tracker:
         data = model_data(self.model)
         previous = self._history[-1]
         before = self._history[-2] if len(self._history) > 1 else None
-        energy = build_energy(
-            data, obs, s, previous, before, sample_stride=2, candidates=s.candidates
-        )
+        energy = build_energy(data, obs, s, previous, before, sample_stride=2)
         res = gauss_newton(energy, previous[None], LOWER, UPPER, s.track_iterations, s.tolerance)
         theta, cost, iters = res.thetas[0], float(res.costs[0]), res.iterations
         converged = bool(res.converged[0])

@@ -138,6 +138,23 @@ class PrimitiveSet:
         # a batched matmul over primitives (K before P) is several times faster than einsum
         return np.swapaxes(np.swapaxes(diff, -2, -3) @ rot, -2, -3)
 
+    def nearest(
+        self, points: np.ndarray, transforms: np.ndarray, normals: bool = False
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """For world points (P, 3) and M posed models (M, K, 4, 4): the signed distance (M, P)
+        to the nearest primitive, its index (M, P) and, with ``normals``, that primitive's
+        world unit gradient (M, P, 3). Compiled (:mod:`handviz.model.sdf_kernels`)."""
+        from handviz.model.sdf_kernels import nearest_loop
+
+        pts = np.ascontiguousarray(points, dtype=float)
+        tf = np.ascontiguousarray(transforms, dtype=float)
+        m, p = tf.shape[0], pts.shape[0]
+        d = np.empty((m, p))
+        k = np.empty((m, p), dtype=np.intp)
+        g = np.empty((m, p, 3) if normals else (0, 0, 3))
+        nearest_loop(pts, tf, self.dims, self.box, d, k, g, normals)
+        return d, k, (g if normals else None)
+
     def signed_distances(
         self, points: np.ndarray, transforms: np.ndarray, gradient: bool = False
     ) -> tuple[np.ndarray, np.ndarray | None]:

@@ -116,3 +116,29 @@ def test_posed_model_matches_its_mesh(model):
     pts = rng.uniform(-250, 250, size=(200, 3)) + theta[:3]
     union = np.min([trimesh_signed_distance(p, pts) for p in parts], axis=0)
     np.testing.assert_allclose(signed_distance(pts, prims, pose.frame_array), union, atol=0.01)
+
+
+def test_compiled_nearest_surface_matches_the_numpy_formulas(model):
+    """PrimitiveSet.nearest (compiled) against signed_distances (NumPy), for many poses: the
+    distance to the nearest primitive, which one, and its world normal."""
+    thetas = random_poses(30, seed=8)
+    stack = PrimitiveSet.from_primitives(model.primitives())
+    frames = np.stack([model.forward(t).frame_array for t in thetas])
+    transforms = stack.world_transforms(frames)
+    rng = np.random.default_rng(2)
+    joints = np.stack([model.forward(t).joint_array for t in thetas[:4]]).reshape(-1, 3)
+    # inside the primitives (at the joints), near their surfaces and far away
+    pts = np.concatenate([joints, joints + rng.normal(scale=8.0, size=joints.shape), joints * 1.5])
+    d, nearest, normal = stack.nearest(pts, transforms, normals=True)
+    ref, grad = stack.signed_distances(pts[None], transforms, gradient=True)  # (M, P, K)
+    np.testing.assert_allclose(d, ref.min(axis=-1), atol=1e-9)
+    np.testing.assert_array_equal(nearest, ref.argmin(axis=-1))
+    picked = np.take_along_axis(grad, nearest[..., None, None], axis=2)[:, :, 0]
+    # the joints lie on creases (a cap's rim, an axis), where either normal is right
+    off_crease = slice(len(joints), None)
+    np.testing.assert_allclose(normal[:, off_crease], picked[:, off_crease], atol=1e-9)
+    assert (d < 0).any() and (d > 0).any()
+    d_only, nearest_only, none = stack.nearest(pts, transforms)
+    assert none is None
+    np.testing.assert_array_equal(d_only, d)
+    np.testing.assert_array_equal(nearest_only, nearest)

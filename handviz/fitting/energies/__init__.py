@@ -48,9 +48,7 @@ class Energy:
         hess = np.zeros((batch.size, 21, 21))
         grad = np.zeros((batch.size, 21))
         for p in rows:
-            h, g = p.normal_equations(batch.tables)
-            hess += h
-            grad += g
+            p.add_normal_equations(batch.tables, hess, grad)
         return r, hess, grad
 
     def jacobian(self, thetas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
