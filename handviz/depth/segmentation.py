@@ -137,7 +137,8 @@ class HandSegment:
     ``info`` what was found: ``tip``, ``wrist`` and ``axis`` (world; the axis points from the
     wrist towards the fingers; ``wrist`` None when nothing was cut), ``cut`` (how the wrist was
     found), ``candidates`` tried, and more. The full-size ``mask`` and ``depth`` are made on first
-    use from the crop.
+    use from the crop. ``scene`` is the whole frame's depth (the frame's own array, not a copy),
+    or None.
     """
 
     def __init__(
@@ -147,8 +148,10 @@ class HandSegment:
         bbox: tuple[int, int, int, int],
         shape: tuple[int, int],
         info: dict | None = None,
+        scene: np.ndarray | None = None,
     ):
         self.points = points
+        self.scene = scene
         self.crop_depth = crop_depth
         self.bbox = bbox
         self.shape = shape
@@ -312,8 +315,24 @@ def _principal_axis(pts: np.ndarray) -> tuple[np.ndarray, float]:
 _RANK = {"narrowing": 2, "fallback": 1, "none": 0}
 
 
-def _find_hand(coarse: _Coarse, limb: int, intr: Intrinsics, p: SegmentationParams):
-    """The hand part of one limb: its coarse pixels and the cut geometry (or None), and info."""
+def _measure(coarse: _Coarse, vv: np.ndarray, uu: np.ndarray, pts: np.ndarray, how: str, p):
+    """A hand part's seen area (mm^2), contact with a body or the image edge (mm), mean depth
+    (mm) and score (see ``SegmentationParams.rank_bonus_mm``)."""
+    pitch = coarse.mm_per_px[vv, uu].astype(float)
+    touching = coarse.body_contact[vv, uu] | coarse.border_contact[vv, uu]
+    area, contact = float((pitch**2).sum()), float(pitch[touching].sum())
+    depth = float(pts[:, 2].mean()) if len(pts) else np.inf
+    score = p.rank_bonus_mm * _RANK[how.split()[0]] - depth - p.contact_penalty * contact
+    return area, contact, depth, score
+
+
+def _find_hand(
+    coarse: _Coarse, limb: int, intr: Intrinsics, p: SegmentationParams, far_elbow: bool = True
+):
+    """The hand part of one limb: its coarse pixels and the cut geometry (or None), and info.
+
+    ``far_elbow``: for a limb that touches neither a body nor the image edge, whether its end
+    farthest from the camera is the elbow side (else the nearest end is)."""
     s = coarse.s
     sv, su = coarse.limb_slices[limb - 1]
     vv, uu = np.nonzero(coarse.limbs[sv, su] == limb)
@@ -329,9 +348,9 @@ def _find_hand(coarse: _Coarse, limb: int, intr: Intrinsics, p: SegmentationPara
     if anchor.any():
         a_ref = pts[anchor].mean(axis=0)
     else:
-        # a free limb (a forearm ending mid-image, or a lone hand): arms reach towards the
-        # camera, so the far end is the elbow side
-        a_ref = pts[np.argmax(pts[:, 2])]
+        # a free limb (a forearm ending mid-image, or a lone hand): arms mostly reach towards
+        # the camera, so the far end is the elbow side; segment_hand tries the other way too
+        a_ref = pts[np.argmax(pts[:, 2]) if far_elbow else np.argmin(pts[:, 2])]
     tip_k = int(np.argmax(np.linalg.norm(pts - a_ref, axis=1)))
     tip = pts[tip_k]
     # from here on only what is connected to the tip within reach of the forearm window: an
@@ -382,18 +401,17 @@ def _find_hand(coarse: _Coarse, limb: int, intr: Intrinsics, p: SegmentationPara
         along = _dot(rel, axis)
         cut_at, how = -np.inf, "none (no forearm in view)"
     keep = near & (along >= cut_at)
-    hand_area = float(area[keep].sum())
-    contact = float(pitch[keep & (body_contact | border_contact)].sum())
-    depth = float(pts[keep, 2].mean()) if keep.any() else np.inf
+    hand_area, contact, depth, score = _measure(coarse, vv[keep], uu[keep], pts[keep], how, p)
     info.update(
         cut=how, hand_area_mm2=round(hand_area), contact_mm=round(contact), hand_depth_mm=depth
     )
+    if not info["attached"]:
+        info["elbow"] = "far end" if far_elbow else "near end"
     found = (vv[keep], uu[keep], pts[keep], tip, axis, cut_at)
     if not p.min_hand_area_mm2 <= hand_area <= p.max_hand_area_mm2:
         # kept for _with_small_pieces: a part of a hand split by a depth jump
         return found, {**info, "rejected": "hand area out of range"}
-    rank = _RANK[how.split()[0]]
-    info["score"] = p.rank_bonus_mm * rank - depth - p.contact_penalty * contact
+    info["score"] = score
     return found, info
 
 
@@ -451,6 +469,24 @@ def _with_small_pieces(
         axis,
         cut_at,
     )
+
+
+def _joined_with_pieces(coarse: _Coarse, found, info: dict, intr: Intrinsics, p):
+    """An arm's hand part too small alone, joined with the small limbs beside it (a hand split
+    from its arm's stub by depth jumps: fingers curled towards the camera, a palm seen
+    edge-on); the info says ``joined`` and has a score if the whole is of hand size."""
+    joined = _with_small_pieces(coarse, found, intr, p)
+    if joined is found:
+        return found, info
+    vv, uu, pts = joined[:3]
+    area, contact, depth, score = _measure(coarse, vv, uu, pts, info["cut"], p)
+    info = {k: v for k, v in info.items() if k != "rejected"}
+    info.update(
+        joined=True, hand_area_mm2=round(area), contact_mm=round(contact), hand_depth_mm=depth
+    )
+    if not p.min_hand_area_mm2 <= area <= p.max_hand_area_mm2:
+        return joined, {**info, "rejected": "hand area out of range"}
+    return joined, {**info, "score": score}
 
 
 def _wrist_from_profile(along: np.ndarray, side: np.ndarray, p: SegmentationParams):
@@ -523,14 +559,18 @@ def segment_hand(frame: DepthFrame, params: SegmentationParams | None = None) ->
     for limb, bound in zip(candidates, bounds, strict=True):
         if best is not None and bound <= best[0]:
             continue
-        found, info = _find_hand(coarse, limb, intr, p)
-        tried.append({"limb_depth_mm": round(coarse.limb_depth[limb]), **info})
-        if "rejected" in info:
-            if np.isfinite(found[5]):
-                cut_parts[limb] = found[:2]  # an arm whose hand part alone is too small
-            continue
-        if best is None or info["score"] > best[0]:
-            best = (info["score"], found, info)
+        for far_elbow in (True, False):
+            found, info = _find_hand(coarse, limb, intr, p, far_elbow)
+            if "rejected" in info and np.isfinite(found[5]) and info["hand_area_mm2"] > 0:
+                if info["hand_area_mm2"] < p.min_hand_area_mm2:
+                    found, info = _joined_with_pieces(coarse, found, info, intr, p)
+                if "rejected" in info:
+                    cut_parts[limb] = found[:2]  # an arm whose hand part alone is too small
+            tried.append({"limb_depth_mm": round(coarse.limb_depth[limb]), **info})
+            if "rejected" not in info and (best is None or info["score"] > best[0]):
+                best = (info["score"], found, info)
+            if info["attached"]:
+                break  # an anchored limb has one elbow side
     if best is not None:
         found = _with_small_pieces(coarse, best[1], intr, p, cut_parts)
         return _refine(frame, coarse, found, p, {**best[2], "candidates": tried})
@@ -609,4 +649,4 @@ def _refine(frame: DepthFrame, coarse: _Coarse, found, p: SegmentationParams, in
         stride=s,
         n_points=int(len(points)),
     )
-    return HandSegment(points, crop_depth, bbox, (h, w), info)
+    return HandSegment(points, crop_depth, bbox, (h, w), info, scene=frame.depth)

@@ -51,7 +51,8 @@ def image_evidence(depth: object, stride: int = 1) -> ImageEvidence | None:
     """The caller's segmented depth image as ImageEvidence (None stays None).
 
     Accepts ImageEvidence itself, or an object with ``depth`` (H, W) camera Z in mm, ``mask``
-    (H, W) and ``intrinsics`` (``fx fy cx cy`` attributes or a 4-sequence).
+    (H, W) and ``intrinsics`` (``fx fy cx cy`` attributes or a 4-sequence), and optionally
+    ``scene`` (H, W), the whole frame's depth.
     """
     if depth is None or isinstance(depth, ImageEvidence):
         return depth
@@ -62,7 +63,8 @@ def image_evidence(depth: object, stride: int = 1) -> ImageEvidence | None:
             "depth must be a segmented depth image with .depth, .mask and .intrinsics, "
             f"got {type(depth).__name__}"
         ) from None
-    return ImageEvidence.from_image(image, mask, intr, stride=stride)
+    scene = getattr(depth, "scene", None)
+    return ImageEvidence.from_image(image, mask, intr, stride=stride, scene=scene)
 
 
 def observe(points: np.ndarray, depth: object, settings: FitSettings) -> Observation:
@@ -85,12 +87,11 @@ def build_energy(
     before: np.ndarray | None = None,
     sample_stride: int = 1,
     wrist_cut: bool = True,
-    candidates: int | None = None,
 ) -> Energy:
     """The energy of a frame. ``wrist_cut=False`` keeps forearm points: the global search must,
     or a wrong pose could hide the points it cannot explain behind its wrist."""
     cut = settings.wrist_cut_mm if wrist_cut else None
-    terms = [DataToModel(obs.subset, settings.huber_mm, wrist_cut_mm=cut, candidates=candidates)]
+    terms = [DataToModel(obs.subset, settings.huber_mm, wrist_cut_mm=cut)]
     if settings.model_to_data_weight > 0:
         terms.append(
             ModelToData(

@@ -18,6 +18,8 @@ from handviz.fitting.results import FitError
 
 #: pixels of margin kept around the hand's bounding box in the crop
 _CROP_MARGIN = 24
+#: ... with the whole frame's depth: wide enough for a palm the segmentation cut short
+_SCENE_MARGIN = 48
 
 
 @dataclass(frozen=True)
@@ -37,6 +39,10 @@ class ImageEvidence:
     depth: np.ndarray
     #: (2, h, w) row and column (crop coordinates) of the nearest hand pixel
     nearest: np.ndarray
+    #: (h, w) camera Z (mm) of the whole frame (0: no reading), or None: off the silhouette, a
+    #: model surface at or behind what the sensor saw there is hidden or unsegmented (a palm
+    #: cut short at the wrist), not in free space
+    scene: np.ndarray | None = None
 
     @classmethod
     def from_image(
@@ -44,12 +50,14 @@ class ImageEvidence:
         depth_mm: np.ndarray,
         mask: np.ndarray,
         intrinsics: object,
-        margin: int = _CROP_MARGIN,
+        margin: int | None = None,
         stride: int = 1,
+        scene: np.ndarray | None = None,
     ) -> ImageEvidence:
         """From a depth image (camera Z, mm) and the hand mask of the same shape.
 
-        ``intrinsics``: an object with ``fx fy cx cy`` or those four numbers.
+        ``intrinsics``: an object with ``fx fy cx cy`` or those four numbers. ``scene``: the
+        whole frame's depth (camera Z, mm, same shape), if the caller has it.
 
         ``stride`` keeps every stride-th pixel (the intrinsics scaled to match): the silhouette
         needs no finer pixels than the model's surface samples are apart.
@@ -58,12 +66,19 @@ class ImageEvidence:
         depth_mm = np.asarray(depth_mm)
         if mask.shape != depth_mm.shape:
             raise FitError(f"hand mask {mask.shape} and depth image {depth_mm.shape} differ")
+        if margin is None:
+            margin = _CROP_MARGIN if scene is None else _SCENE_MARGIN
+        if scene is not None:
+            scene = np.asarray(scene)
+            if scene.shape != mask.shape:
+                raise FitError(f"scene depth {scene.shape} and hand mask {mask.shape} differ")
         if hasattr(intrinsics, "fx"):  # handviz.depth.Intrinsics, or alike
             intrinsics = (intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy)
         fx, fy, cx, cy = (float(v) for v in intrinsics)
         if stride > 1:
             # pixel (stride i, stride j) becomes (i, j): centres stay on integers
             mask, depth_mm = mask[::stride, ::stride], depth_mm[::stride, ::stride]
+            scene = None if scene is None else scene[::stride, ::stride]
             fx, fy, cx, cy = fx / stride, fy / stride, cx / stride, cy / stride
             margin = max(margin // stride, 2)
         rows, cols = np.nonzero(mask)
@@ -74,7 +89,10 @@ class ImageEvidence:
         crop_mask = mask[v0:v1, u0:u1]
         crop = depth_mm[v0:v1, u0:u1].astype(float)
         crop_depth = _nearest_surface(crop_mask & (crop > 0), crop)
-        return cls(fx, fy, cx, cy, int(u0), int(v0), crop_mask, crop_depth, _nearest(crop_mask))
+        crop_scene = None if scene is None else np.asarray(scene[v0:v1, u0:u1], dtype=float)
+        return cls(
+            fx, fy, cx, cy, int(u0), int(v0), crop_mask, crop_depth, _nearest(crop_mask), crop_scene
+        )
 
     @classmethod
     def from_points(cls, points: np.ndarray, pixel_mm: float = 4.0) -> ImageEvidence:

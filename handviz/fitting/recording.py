@@ -38,12 +38,14 @@ Progress = Callable[[int, int], None]
 class SegmentedDepth:
     """The segmented depth image the model-to-data term reads: depth, hand mask, intrinsics;
     optionally the forearm's direction the segmentation found (``arm_axis``, world, towards
-    the fingers), which a fit from no pose starts from."""
+    the fingers), which a fit from no pose starts from, and the whole frame's depth
+    (``scene``), which tells free space from a surface the segmentation left out."""
 
     depth: np.ndarray
     mask: np.ndarray
     intrinsics: object
     arm_axis: np.ndarray | None = None
+    scene: np.ndarray | None = None
 
     @classmethod
     def of(cls, segment, intrinsics: object) -> SegmentedDepth:
@@ -55,6 +57,7 @@ class SegmentedDepth:
             segment.mask,
             intrinsics,
             None if axis is None else np.asarray(axis, dtype=float),
+            getattr(segment, "scene", None),
         )
 
 

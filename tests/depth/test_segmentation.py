@@ -221,15 +221,47 @@ def test_a_palm_seen_edge_on_is_cut_at_the_wrist(model, curl):
 
 def test_a_hand_split_from_its_arm_by_a_depth_jump_leaves_the_forearm_out(model):
     # fingers curled towards the camera split the hand by a depth jump: the arm's own hand
-    # part is too small to be a hand, the free part wins, and the arm's hand part joins it,
-    # but not the forearm behind that arm's wrist
+    # part is too small to be a hand, but joined with the free part beside it it is one; the
+    # forearm behind that arm's wrist stays out
     theta = [52.0, -59.3, -580.9, 20.8, 69.1, 179.4, 88.3, -28.3, 58.5, 62.0, -18.3, 16.2]
     theta += [68.5, 0.3, 37.2, 46.2, 22.2, 112.1, 34.0, 17.1, 38.6]
     renderer = SceneRenderer(model, noise=KinectNoise(torso=False))
     depth, labels = renderer.render(theta, None, np.random.default_rng(0), labels=True)
     seg = segment_hand(DepthFrame(depth, KINECT_V1))
-    assert len(seg.info["candidates"]) == 2
-    assert any("rejected" in c for c in seg.info["candidates"])
+    assert seg.info.get("joined") is True and seg.info["attached"] is True
     hand = (labels == HAND) & (depth > 0)
     assert (hand & seg.mask).sum() / hand.sum() >= 0.9
     assert (seg.mask & (labels == FOREARM)).sum() < 0.05 * seg.mask.sum()
+
+
+def _render(model, theta, seed=0):
+    renderer = SceneRenderer(model, noise=KinectNoise(torso=False))
+    depth, labels = renderer.render(
+        np.asarray(theta), None, np.random.default_rng(seed), labels=True
+    )
+    return depth, labels, (labels == HAND) & (depth > 0)
+
+
+def test_an_arm_whose_hand_is_split_off_by_depth_jumps_is_joined_with_it(model):
+    # seen edge-on with the fingers curled, the hand breaks into pieces at depth jumps: the
+    # arm's own hand part alone is too small to be a hand, but with the pieces beside it it is
+    # one (before, a patch of wall 2 m away was taken instead)
+    theta = [1.8, -50.4, -701.3, -87.0, 146.4, 160.4, 54.6, -24.3, 48.9, 84.2, -5.5, 0.3]
+    theta += [81.5, -4.7, 87.6, 16.7, 21.6, 65.0, 28.5, 12.7, 3.4]
+    depth, labels, hand = _render(model, theta)
+    seg = segment_hand(DepthFrame(depth, KINECT_V1))
+    assert seg.info.get("joined") is True
+    assert (hand & seg.mask).sum() / hand.sum() >= 0.5
+    assert (seg.mask & hand).sum() / seg.mask.sum() >= 0.9
+
+
+def test_an_elbow_nearer_to_the_camera_than_the_hand(model):
+    # the forearm points away from the camera and is cut off by depth jumps, so the limb
+    # touches neither the image edge nor a body: its far end is the hand here
+    theta = [7.5, -68.2, -628.8, 79.6, 144.4, -17.5, 11.2, -34.5, 24.4, 34.7, -24.8, 91.5]
+    theta += [81.2, -3.7, 62.0, 37.5, 19.8, 55.8, 69.4, 17.0, 117.4]
+    depth, labels, hand = _render(model, theta)
+    seg = segment_hand(DepthFrame(depth, KINECT_V1))
+    assert seg.info["attached"] is False and seg.info["elbow"] == "near end"
+    assert (hand & seg.mask).sum() / hand.sum() >= 0.5
+    assert (seg.mask & hand).sum() / seg.mask.sum() >= 0.9

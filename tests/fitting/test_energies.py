@@ -10,6 +10,7 @@ from handviz.fitting.energies.robust import huber
 from handviz.fitting.frame import model_data
 from handviz.fitting.kinematics import PoseBatch
 from handviz.fitting.observation import ImageEvidence
+from handviz.fitting.results import FitError
 from tests.fitting.synthetic import KINECT, frame
 
 BASE = np.zeros(21)
@@ -114,3 +115,29 @@ def test_collision_is_zero_for_the_rest_pose(model):
     data = model_data(model)
     energy = Energy(data, [Collision(data)])
     assert energy.cost(BASE[None])[0] == 0.0
+
+
+def test_model_to_data_spares_what_the_segmentation_left_out(model):
+    # a palm cut short at the wrist by the segmentation: where the whole frame shows a surface
+    # at the model's depth, its samples are not pulled into the silhouette; where the sensor
+    # saw the wall far behind, they are
+    _, depth, mask = frame(model, BASE)
+    rows = np.nonzero(mask)[0]
+    cut = mask & (np.arange(mask.shape[0])[:, None] < np.percentile(rows, 85))
+    hand_only = np.where(cut, depth, 0.0)
+    wall = np.where(mask, depth, 1500.0)
+    data = model_data(model)
+
+    def cost(image, theta):
+        return Energy(data, [ModelToData(data, image)]).cost(theta[None])[0]
+
+    without = ImageEvidence.from_image(hand_only, cut, KINECT)
+    with_scene = ImageEvidence.from_image(hand_only, cut, KINECT, scene=wall)
+    whole = ImageEvidence.from_image(depth, mask, KINECT)
+    assert cost(without, BASE) > 10 * cost(whole, BASE)
+    assert cost(with_scene, BASE) < 2 * cost(whole, BASE) + 0.01
+    aside = BASE.copy()
+    aside[0] += 40.0  # over the wall: free space, with or without the scene
+    assert cost(with_scene, aside) > 1.0
+    with pytest.raises(FitError, match="scene depth"):
+        ImageEvidence.from_image(hand_only, cut, KINECT, scene=wall[:-1])

@@ -9,7 +9,10 @@ into the segmented depth image (:class:`~handviz.fitting.observation.ImageEviden
 - a sample on the silhouette but nearer to the camera than the observed surface, by more than a
   margin, stands in space the sensor saw empty: residual ``Z - (Z_observed - margin)``.
 
-A sample behind the observed surface is hidden by it, which is allowed. Both residuals go
+A sample behind the observed surface is hidden by it, which is allowed. So is a sample off the
+silhouette where the whole frame (``ImageEvidence.scene``) shows a surface less than
+``hidden_mm`` behind it or in front of it: the sensor did not see empty space there, but the
+forearm, a palm the segmentation cut short, or something in front of the hand. Both residuals go
 through a Huber loss so that far-off starts of the global search do not swamp the data term.
 """
 
@@ -95,8 +98,10 @@ class ModelToData:
         margin_mm: float = 4.0,
         huber_mm: float = 10.0,
         stride: int = 1,
+        hidden_mm: float = 25.0,
     ):
         self.image = image
+        self.hidden_mm = hidden_mm
         local, normals, primitive = surface_samples(data)
         # a coarser sampling (every stride-th sample of each primitive) for the global search
         keep = np.concatenate(
@@ -142,6 +147,9 @@ class ModelToData:
         inside_crop = (u >= 0) & (u < w) & (v >= 0) & (v < h)
         on_hand = img.mask[row, col] & inside_crop
         off = facing & ~on_hand
+        if img.scene is not None:
+            seen = img.scene[row, col]
+            off &= ~(inside_crop & (seen > 0) & (seen < z_cam + self.hidden_mm))
         # the nearest hand pixel's centre, in full-image pixels, as a ray direction
         a = (img.nearest[1, row, col] + img.u0 - img.cx) / img.fx
         b = (img.nearest[0, row, col] + img.v0 - img.cy) / img.fy
