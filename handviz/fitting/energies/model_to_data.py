@@ -20,8 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from handviz.fitting.energies.robust import huber
-from handviz.fitting.kinematics import ModelData, PoseBatch, Rows, moments
+from handviz.fitting.kinematics import ModelData, PoseBatch, Rows
 from handviz.fitting.observation import ImageEvidence
 
 #: spacing of the surface samples (mm)
@@ -113,64 +112,36 @@ class ModelToData:
         self.huber_mm = huber_mm
         self.scale = np.sqrt(weight / len(self.local))
         self._segments2 = np.concatenate([self.segment, self.segment])
-        # samples grouped by primitive, padded to one length: one small matmul per primitive
-        counts = np.bincount(self.primitive, minlength=len(data.primitives.names))
-        width = counts.max()
-        slot = (
-            np.arange(len(self.primitive))
-            - np.concatenate([[0], np.cumsum(counts)[:-1]])[self.primitive]
-        )
-        padded = np.zeros((len(counts), 4, width))
-        padded_n = np.zeros((len(counts), 3, width))
-        padded[self.primitive, :3, slot] = self.local
-        padded[self.primitive, 3, slot] = 1.0
-        padded_n[self.primitive, :, slot] = self.normals
-        self._padded, self._padded_n = padded, padded_n
-        self._flat = self.primitive * width + slot  # where each sample sits in (K * width)
-
-    def posed_samples(self, batch: PoseBatch) -> tuple[np.ndarray, np.ndarray]:
-        """World sample points and normals (M, S, 3)."""
-        tf = batch.transforms[:, :, :3, :]  # (M, K, 3, 4)
-        m = tf.shape[0]
-        pts = np.swapaxes(tf @ self._padded, 2, 3).reshape(m, -1, 3)[:, self._flat]
-        nrm = np.swapaxes(tf[..., :3] @ self._padded_n, 2, 3).reshape(m, -1, 3)[:, self._flat]
-        return pts, nrm
+        # what the compiled loop reads
+        self._local = np.ascontiguousarray(self.local, dtype=float)
+        self._normals = np.ascontiguousarray(self.normals, dtype=float)
+        self._camera = np.array([image.fx, image.fy, image.cx, image.cy, image.u0, image.v0], float)
+        self._scene = np.zeros((0, 0)) if image.scene is None else image.scene
 
     def evaluate(self, batch: PoseBatch, jacobian: bool) -> Rows:
+        """Compiled: :func:`handviz.fitting.kernels.model_to_data_loop`."""
+        from handviz.fitting.kernels import model_to_data_loop
+
         img = self.image
-        pts, nrm = self.posed_samples(batch)
-        facing = (nrm * pts).sum(-1) < 0.0  # the camera is the world origin
-        u, v, z_cam = img.project(pts)
-        h, w = img.mask.shape
-        col = np.clip(np.floor(u).astype(int), 0, w - 1)
-        row = np.clip(np.floor(v).astype(int), 0, h - 1)
-        inside_crop = (u >= 0) & (u < w) & (v >= 0) & (v < h)
-        on_hand = img.mask[row, col] & inside_crop
-        off = facing & ~on_hand
-        if img.scene is not None:
-            seen = img.scene[row, col]
-            off &= ~(inside_crop & (seen > 0) & (seen < z_cam + self.hidden_mm))
-        # the nearest hand pixel's centre, in full-image pixels, as a ray direction
-        a = (img.nearest[1, row, col] + img.u0 - img.cx) / img.fx
-        b = (img.nearest[0, row, col] + img.v0 - img.cy) / img.fy
-        x_cam, y_cam = pts[..., 0], -pts[..., 1]
-        observed = img.depth[row, col]
-        limit = observed - self.margin
-        in_front = facing & on_hand & (observed > 0) & (z_cam < limit)
-        # a sample is off the silhouette, or in front of the surface, or neither: two rows each
-        r_first = np.where(off, x_cam - a * z_cam, np.where(in_front, z_cam - limit, 0.0))
-        r_second = np.where(off, y_cam - b * z_cam, 0.0)
-        r, slope = huber(np.concatenate([r_first, r_second], axis=1), self.huber_mm)
-        if not jacobian:
-            return Rows(r * self.scale)
-        # derivatives with respect to the world point (camera = (x, -y, -z) of the world)
-        offf, front = off.astype(float), in_front.astype(float)
-        m, n = off.shape
-        directions = np.zeros((m, 2 * n, 3))
-        directions[:, :n, 0] = offf
-        directions[:, :n, 2] = a * offf - front
-        directions[:, n:, 1] = -offf
-        directions[:, n:, 2] = b * offf
-        q = moments(np.concatenate([pts, pts], axis=1), directions)
-        q *= (slope * self.scale)[..., None]
-        return Rows(r * self.scale, q, self._segments2)
+        m, n = batch.size, len(self.local)
+        r = np.empty((m, 2 * n))
+        q = np.empty((m, 2 * n, 6) if jacobian else (0, 0, 6))
+        model_to_data_loop(
+            np.ascontiguousarray(batch.transforms),
+            self._local,
+            self._normals,
+            self.primitive,
+            self._camera,
+            img.mask,
+            img.nearest,
+            img.depth,
+            self._scene,
+            self.margin,
+            self.hidden_mm,
+            self.huber_mm,
+            float(self.scale),
+            r,
+            q,
+            jacobian,
+        )
+        return Rows(r, q, self._segments2) if jacobian else Rows(r)
