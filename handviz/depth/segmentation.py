@@ -111,6 +111,9 @@ class SegmentationParams:
     max_half_span: float = 0.7
     #: bin width of the width profile
     profile_bin_mm: float = 10.0
+    #: a small piece beside the hand (split off by a depth jump) joins it if it lies no more
+    #: than this behind the hand's farthest point (fingers curled away from the camera)
+    piece_behind_mm: float = 80.0
     #: a full-resolution pixel belongs to the hand if its depth is within this margin of the
     #: coarse hand pixels around it
     depth_margin_mm: float = 30.0
@@ -327,12 +330,13 @@ def _measure(coarse: _Coarse, vv: np.ndarray, uu: np.ndarray, pts: np.ndarray, h
 
 
 def _find_hand(
-    coarse: _Coarse, limb: int, intr: Intrinsics, p: SegmentationParams, far_elbow: bool = True
+    coarse: _Coarse, limb: int, intr: Intrinsics, p: SegmentationParams, reverse: bool = False
 ):
     """The hand part of one limb: its coarse pixels and the cut geometry (or None), and info.
 
-    ``far_elbow``: for a limb that touches neither a body nor the image edge, whether its end
-    farthest from the camera is the elbow side (else the nearest end is)."""
+    The elbow side is where the limb touches a body or leaves the image, or else its end
+    farthest from the camera; ``reverse`` takes the other end instead (fingers that reach the
+    image edge, an elbow nearer to the camera than the hand)."""
     s = coarse.s
     sv, su = coarse.limb_slices[limb - 1]
     vv, uu = np.nonzero(coarse.limbs[sv, su] == limb)
@@ -349,8 +353,10 @@ def _find_hand(
         a_ref = pts[anchor].mean(axis=0)
     else:
         # a free limb (a forearm ending mid-image, or a lone hand): arms mostly reach towards
-        # the camera, so the far end is the elbow side; segment_hand tries the other way too
-        a_ref = pts[np.argmax(pts[:, 2]) if far_elbow else np.argmin(pts[:, 2])]
+        # the camera, so the far end is the elbow side
+        a_ref = pts[np.argmax(pts[:, 2])]
+    if reverse:
+        a_ref = pts[np.argmax(np.linalg.norm(pts - a_ref, axis=1))]
     tip_k = int(np.argmax(np.linalg.norm(pts - a_ref, axis=1)))
     tip = pts[tip_k]
     # from here on only what is connected to the tip within reach of the forearm window: an
@@ -405,8 +411,7 @@ def _find_hand(
     info.update(
         cut=how, hand_area_mm2=round(hand_area), contact_mm=round(contact), hand_depth_mm=depth
     )
-    if not info["attached"]:
-        info["elbow"] = "far end" if far_elbow else "near end"
+    info["reversed"] = reverse
     found = (vv[keep], uu[keep], pts[keep], tip, axis, cut_at)
     if not p.min_hand_area_mm2 <= hand_area <= p.max_hand_area_mm2:
         # kept for _with_small_pieces: a part of a hand split by a depth jump
@@ -422,8 +427,9 @@ def _with_small_pieces(
     p: SegmentationParams,
     cut_parts: dict | None = None,
 ):
-    """The hand plus the other limbs' pixels beside it, not behind it and within its reach:
-    fingers curled towards the camera are split off the hand by a depth jump, but belong to it.
+    """The hand plus the other limbs' pixels beside it, not far behind it and within its
+    reach: fingers curled towards or away from the camera are split off the hand by a depth
+    jump, but belong to it.
 
     ``cut_parts``: limb -> (rows, cols) of the hand side of a limb that was cut at its own
     wrist (an arm whose hand part alone was too small): only that part is added, not its
@@ -455,7 +461,7 @@ def _with_small_pieces(
     opts = _coarse_points(coarse.d, ov, ou, intr, coarse.s)
     rel = opts - tip
     ok = (
-        (opts[:, 2] <= pts[:, 2].max())
+        (opts[:, 2] <= pts[:, 2].max() + p.piece_behind_mm)
         & (_dot(rel, axis) >= cut_at)
         & (np.linalg.norm(rel, axis=1) <= p.max_reach * p.hand_length_mm)
     )
@@ -559,8 +565,8 @@ def segment_hand(frame: DepthFrame, params: SegmentationParams | None = None) ->
     for limb, bound in zip(candidates, bounds, strict=True):
         if best is not None and bound <= best[0]:
             continue
-        for far_elbow in (True, False):
-            found, info = _find_hand(coarse, limb, intr, p, far_elbow)
+        for reverse in (False, True):
+            found, info = _find_hand(coarse, limb, intr, p, reverse)
             if "rejected" in info and np.isfinite(found[5]) and info["hand_area_mm2"] > 0:
                 if info["hand_area_mm2"] < p.min_hand_area_mm2:
                     found, info = _joined_with_pieces(coarse, found, info, intr, p)
@@ -569,8 +575,6 @@ def segment_hand(frame: DepthFrame, params: SegmentationParams | None = None) ->
             tried.append({"limb_depth_mm": round(coarse.limb_depth[limb]), **info})
             if "rejected" not in info and (best is None or info["score"] > best[0]):
                 best = (info["score"], found, info)
-            if info["attached"]:
-                break  # an anchored limb has one elbow side
     if best is not None:
         found = _with_small_pieces(coarse, best[1], intr, p, cut_parts)
         return _refine(frame, coarse, found, p, {**best[2], "candidates": tried})

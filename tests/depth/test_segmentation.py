@@ -243,15 +243,15 @@ def _render(model, theta, seed=0):
 
 
 def test_an_arm_whose_hand_is_split_off_by_depth_jumps_is_joined_with_it(model):
-    # seen edge-on with the fingers curled, the hand breaks into pieces at depth jumps: the
-    # arm's own hand part alone is too small to be a hand, but with the pieces beside it it is
-    # one (before, a patch of wall 2 m away was taken instead)
+    # seen edge-on with the fingers curled away from the camera, the hand breaks into pieces
+    # at depth jumps, behind the arm's own hand part: that alone is too small to be a hand, but
+    # with the pieces beside it it is one (before, a patch of wall 2 m away was taken instead)
     theta = [1.8, -50.4, -701.3, -87.0, 146.4, 160.4, 54.6, -24.3, 48.9, 84.2, -5.5, 0.3]
     theta += [81.5, -4.7, 87.6, 16.7, 21.6, 65.0, 28.5, 12.7, 3.4]
     depth, labels, hand = _render(model, theta)
     seg = segment_hand(DepthFrame(depth, KINECT_V1))
     assert seg.info.get("joined") is True
-    assert (hand & seg.mask).sum() / hand.sum() >= 0.5
+    assert (hand & seg.mask).sum() / hand.sum() >= 0.8
     assert (seg.mask & hand).sum() / seg.mask.sum() >= 0.9
 
 
@@ -262,6 +262,6 @@ def test_an_elbow_nearer_to_the_camera_than_the_hand(model):
     theta += [81.2, -3.7, 62.0, 37.5, 19.8, 55.8, 69.4, 17.0, 117.4]
     depth, labels, hand = _render(model, theta)
     seg = segment_hand(DepthFrame(depth, KINECT_V1))
-    assert seg.info["attached"] is False and seg.info["elbow"] == "near end"
+    assert seg.info["attached"] is False and seg.info["reversed"] is True
     assert (hand & seg.mask).sum() / hand.sum() >= 0.5
     assert (seg.mask & hand).sum() / seg.mask.sum() >= 0.9
