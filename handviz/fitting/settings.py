@@ -49,22 +49,22 @@ class FitSettings:
     #: of the starting poses (about 260 orientation hypotheses x finger sets), aligned rigidly
     #: on half the search points, this many go on to a full alignment before the swarm (the
     #: rigid cost, with the fingers still wrong, ranks the right basin poorly: keep many)
-    starts: int = 80
+    starts: int = 160
     #: Gauss-Newton iterations of the rigid alignment
     rigid_iterations: int = 2
     #: with screen_iterations > 0, the kept starts first take this many iterations in all
     #: parameters on the coarse points, and the best screen_keep of them go on
     screen_iterations: int = 3
-    screen_keep: int = 32
+    screen_keep: int = 64
     #: Gauss-Newton iterations of the full alignment before the swarm
     start_iterations: int = 4
     #: the swarm: the best distinct starts after it
-    particles: int = 12
-    generations: int = 2
+    particles: int = 24
+    generations: int = 4
     #: Gauss-Newton steps each particle takes in each generation of the hybrid
     steps_per_generation: int = 4
     #: this many of the swarm's best distinct particles try each finger afresh; the best wins
-    finger_candidates: int = 2
+    finger_candidates: int = 4
     #: the search measures data-to-model on this many of the subset's points
     search_points: int = 140
 
