@@ -111,8 +111,9 @@ class SegmentationParams:
     max_half_span: float = 0.7
     #: bin width of the width profile
     profile_bin_mm: float = 10.0
-    #: a small piece beside the hand (split off by a depth jump) joins it if it lies no more
-    #: than this behind the hand's farthest point (fingers curled away from the camera)
+    #: a small piece beside the hand (split off by a depth jump) joins it if it is not behind
+    #: the hand's farthest point, or, if smaller than ``min_hand_area_mm2`` (a finger), no more
+    #: than this behind it (fingers curled away from the camera)
     piece_behind_mm: float = 80.0
     #: a full-resolution pixel belongs to the hand if its depth is within this margin of the
     #: coarse hand pixels around it
@@ -458,10 +459,18 @@ def _with_small_pieces(
         pieces.append((lv + sv.start, lu + su.start))
     ov = np.concatenate([a for a, _ in pieces])
     ou = np.concatenate([b for _, b in pieces])
+    # a piece behind the hand must be of a finger's size, not a surface the hand is in front of
+    finger_sized = np.concatenate(
+        [
+            np.full(len(a), coarse.limb_area[k] < p.min_hand_area_mm2)
+            for k, (a, _) in zip(small, pieces, strict=True)
+        ]
+    )
     opts = _coarse_points(coarse.d, ov, ou, intr, coarse.s)
     rel = opts - tip
+    z_far = pts[:, 2].max()
     ok = (
-        (opts[:, 2] <= pts[:, 2].max() + p.piece_behind_mm)
+        ((opts[:, 2] <= z_far) | (finger_sized & (opts[:, 2] <= z_far + p.piece_behind_mm)))
         & (_dot(rel, axis) >= cut_at)
         & (np.linalg.norm(rel, axis=1) <= p.max_reach * p.hand_length_mm)
     )
@@ -575,6 +584,8 @@ def segment_hand(frame: DepthFrame, params: SegmentationParams | None = None) ->
             tried.append({"limb_depth_mm": round(coarse.limb_depth[limb]), **info})
             if "rejected" not in info and (best is None or info["score"] > best[0]):
                 best = (info["score"], found, info)
+            if "rejected" not in info and info["cut"].startswith("narrowing"):
+                break  # cut at a wrist: the usual case, and the other way round rarely is
     if best is not None:
         found = _with_small_pieces(coarse, best[1], intr, p, cut_parts)
         return _refine(frame, coarse, found, p, {**best[2], "candidates": tried})

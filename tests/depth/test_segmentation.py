@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -265,3 +267,18 @@ def test_an_elbow_nearer_to_the_camera_than_the_hand(model):
     assert seg.info["attached"] is False and seg.info["reversed"] is True
     assert (hand & seg.mask).sum() / hand.sum() >= 0.5
     assert (seg.mask & hand).sum() / seg.mask.sum() >= 0.9
+
+
+@pytest.mark.parametrize("k", [84, 90, 91])
+def test_the_torso_behind_the_hand_is_not_taken_for_a_curled_finger(model, k):
+    # in these frames of the demo recording the torso blob lies within a few cm behind the
+    # hand: only pieces of a finger's size may join the hand from behind it
+    from handviz.fitting.energies.data_to_model import nearest_distance
+    from handviz.fitting.frame import model_data
+    from handviz.fitting.kinematics import PoseBatch
+
+    rec = open_recording(Path(__file__).parents[2] / "demo_data" / "wrist_rotation.npz")
+    seg = segment_hand(rec[k])
+    batch = PoseBatch.compute(model_data(model), rec.theta[k][None])
+    far = np.abs(nearest_distance(batch, seg.points)[0]) > 20.0
+    assert far.mean() < 0.02
