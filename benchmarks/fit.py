@@ -132,7 +132,7 @@ def single_frames(model: HandModel, n: int, seed: int) -> None:
     renderer = SceneRenderer(model, KINECT_V1, noise)
     rng = np.random.default_rng([seed, 2])
     errors = {"segmented": [], "exact mask": []}
-    cpu_times, wall_times, no_hand = [], [], 0
+    cpu_times, wall_times, seg_times, no_hand = [], [], [], 0
     for k, theta in enumerate(random_poses(n, seed)):
         depth_mm, labels = renderer.render(theta, None, rng, labels=True)
         frame = DepthFrame(depth_mm, KINECT_V1, index=k)
@@ -143,6 +143,7 @@ def single_frames(model: HandModel, n: int, seed: int) -> None:
             depth = SegmentedDepth.of(seg, KINECT_V1)  # as `handviz fit` passes it
             result, cpu, wall = timed(fit_frame, seg.points, model, depth=depth)
             errors["segmented"].append(np.linalg.norm(result.joints - truth, axis=1).mean())
+            seg_times.append(cpu)
         except (FitError, SegmentationError):
             no_hand += 1
             errors["segmented"].append(np.inf)
@@ -163,10 +164,13 @@ def single_frames(model: HandModel, n: int, seed: int) -> None:
         share = float(np.mean(np.array(errs) <= 15.0))
         line(f"one frame ({name}): share within 15 mm", 100 * share, "%", ">= 80 %", share / 0.8)
     med = float(np.median(cpu_times))
-    line("one frame: median time", med, "ms", "< 1000 ms", med / 1e3)
-    fast = np.array(cpu_times) < 1000.0
+    line("one frame (exact mask): median time", med, "ms", "< 1000 ms", med / 1e3)
+    seg_med = float(np.median(seg_times))
+    line("one frame (segmented): median time", seg_med, "ms", "< 1000 ms", seg_med / 1e3)
+    times = np.array(cpu_times + seg_times)
     print(
-        f"  ({100 * fast.mean():.0f} % of fits under 1 s CPU, slowest {max(cpu_times):.0f} ms;"
+        f"  ({100 * (times < 1000.0).mean():.0f} % of all {len(times)} fits under 1 s CPU,"
+        f" slowest {times.max():.0f} ms;"
         f" median wall {np.median(wall_times):.0f} ms; median error (exact mask)"
         f" {np.median(errors['exact mask']):.1f} mm; segmentation found no hand in {no_hand}"
         " frames, counted as misses)"
