@@ -19,7 +19,7 @@ from handviz.fitting.results import FitError
 #: pixels of margin kept around the hand's bounding box in the crop
 _CROP_MARGIN = 24
 #: ... with the whole frame's depth: wide enough for a palm the segmentation cut short
-_SCENE_MARGIN = 48
+SCENE_MARGIN = 48
 
 
 @dataclass(frozen=True)
@@ -67,7 +67,7 @@ class ImageEvidence:
         if mask.shape != depth_mm.shape:
             raise FitError(f"hand mask {mask.shape} and depth image {depth_mm.shape} differ")
         if margin is None:
-            margin = _CROP_MARGIN if scene is None else _SCENE_MARGIN
+            margin = _CROP_MARGIN if scene is None else SCENE_MARGIN
         if scene is not None:
             scene = np.asarray(scene)
             if scene.shape != mask.shape:

@@ -2,7 +2,8 @@
 
 It reads jobs from stdin and writes results to stdout, each a pickle behind its 8-byte length:
 first the model's geometry (JSON text), then ``(kind, points, depth, init, reset)`` per fit,
-where ``depth`` is None or ``(depth image, mask, intrinsics)``; ``None`` ends it. The answer is
+where ``depth`` is None or a segmented depth image packed by :func:`pack_depth`; ``None`` ends
+it. The answer is
 ``(True, FitResult)`` or ``(False, message)``. A process of its own (not multiprocessing, which
 would import the caller's main module again) keeps fits from holding the viewer's
 interpreter lock.
@@ -12,8 +13,12 @@ from __future__ import annotations
 
 import pickle
 import sys
-from types import SimpleNamespace
-from typing import BinaryIO
+from typing import Any, BinaryIO
+
+import numpy as np
+
+from handviz.fitting.observation import SCENE_MARGIN
+from handviz.fitting.recording import SegmentedDepth
 
 
 def write_message(stream: BinaryIO, obj: object) -> None:
@@ -21,6 +26,34 @@ def write_message(stream: BinaryIO, obj: object) -> None:
     stream.write(len(data).to_bytes(8, "little"))
     stream.write(data)
     stream.flush()
+
+
+def pack_depth(depth: Any) -> tuple | None:
+    """A segmented depth image for the pipe: image, mask, intrinsics, arm axis, and of the
+    whole frame's depth only the window around the hand that the fit reads."""
+    if depth is None:
+        return None
+    scene, window = getattr(depth, "scene", None), None
+    rows, cols = np.nonzero(depth.mask)
+    if scene is not None and rows.size:
+        v0, u0 = max(int(rows.min()) - SCENE_MARGIN, 0), max(int(cols.min()) - SCENE_MARGIN, 0)
+        v1, u1 = int(rows.max()) + SCENE_MARGIN + 1, int(cols.max()) + SCENE_MARGIN + 1
+        window = (np.array(scene[v0:v1, u0:u1]), v0, u0)
+    axis = getattr(depth, "arm_axis", None)
+    return (depth.depth, depth.mask, depth.intrinsics, axis, window)
+
+
+def unpack_depth(packed: tuple | None) -> SegmentedDepth | None:
+    """What :func:`pack_depth` packed, the frame's depth zero outside the window."""
+    if packed is None:
+        return None
+    image, mask, intrinsics, axis, window = packed
+    scene = None
+    if window is not None:
+        crop, v0, u0 = window
+        scene = np.zeros(mask.shape, dtype=crop.dtype)
+        scene[v0 : v0 + crop.shape[0], u0 : u0 + crop.shape[1]] = crop
+    return SegmentedDepth(image, mask, intrinsics, axis, scene)
 
 
 def read_message(stream: BinaryIO) -> object:
@@ -48,8 +81,7 @@ def serve(stdin: BinaryIO, stdout: BinaryIO) -> None:
         if message is None:
             return
         kind, points, depth, init, reset = message
-        if depth is not None:
-            depth = SimpleNamespace(depth=depth[0], mask=depth[1], intrinsics=depth[2])
+        depth = unpack_depth(depth)
         try:
             if kind == "track":
                 if tracker is None or reset:

@@ -19,7 +19,7 @@ import numpy as np
 import viser
 
 from handviz.model.parameters import clamp_theta
-from handviz.viewer.fitproc import read_message, write_message
+from handviz.viewer.fitproc import pack_depth, read_message, write_message
 from handviz.viewer.state import LatestWorker
 
 SCALE_GRADIENT = "linear-gradient(90deg, rgb(40,170,80), rgb(240,200,40), rgb(220,40,40))"
@@ -110,9 +110,7 @@ class ProcessFitRunner:
 
     def __call__(self, job: FitJob) -> Any:
         self.start()
-        depth = job.depth
-        if depth is not None:
-            depth = (depth.depth, depth.mask, depth.intrinsics)
+        depth = pack_depth(job.depth)
         reset = job.kind == "track" and self._continuity.reset_for(job)
         proc = self._proc
         try:

@@ -18,16 +18,9 @@ from typing import Any
 import numpy as np
 import viser
 
+from handviz.fitting.recording import SegmentedDepth
+
 DEFAULT_MAX_POINTS = 20_000
-
-
-@dataclass(frozen=True)
-class FitInput:
-    """The segmented depth image the fitter's model-to-data term reads."""
-
-    depth: np.ndarray  # (H, W) mm, 0 outside the hand
-    mask: np.ndarray  # (H, W) bool
-    intrinsics: Any
 
 
 @dataclass(frozen=True)
@@ -36,7 +29,7 @@ class Prepared:
 
     points: np.ndarray  # (N, 3) world mm, drawn
     fit_points: np.ndarray  # (P, 3) world mm: the hand's points (every one) for the fitter
-    fit_depth: FitInput | None
+    fit_depth: SegmentedDepth | None
     note: str = ""  # e.g. why no hand was found
 
 
@@ -50,7 +43,7 @@ class ViewFrame:
     raw: Any  # the source's frame object (a DepthFrame)
     theta_truth: np.ndarray | None  # ground truth of this frame, if the recording has it
     fit_points: np.ndarray | None = None  # what a fit uses (default: ``points``)
-    fit_depth: FitInput | None = None
+    fit_depth: SegmentedDepth | None = None
     note: str = ""
 
 
@@ -164,7 +157,7 @@ def prepare_frame(
             pts = all_points(raw)
             return Prepared(thin(pts, max_points), np.zeros((0, 3)), None, f"no hand found: {exc}")
         hand = np.asarray(seg.points).reshape(-1, 3)
-        depth = FitInput(seg.depth, seg.mask, raw.intrinsics)
+        depth = SegmentedDepth.of(seg, raw.intrinsics)
         return Prepared(thin(hand, max_points), hand, depth)
     pts = all_points(raw)
     return Prepared(thin(pts, max_points), pts, None)

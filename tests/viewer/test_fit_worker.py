@@ -176,3 +176,38 @@ def test_a_fitting_process_that_dies_is_reported_and_started_again(model):
         runner.close()
     with pytest.raises(RuntimeError, match="stopping"):
         runner.start()  # closed for good
+
+
+def test_the_fitting_process_gets_what_handviz_fit_gets(model):
+    # the segmented depth image crosses the pipe with its arm axis and the window of the
+    # whole frame's depth that the model-to-data term reads: the process fits as in-process
+    pytest.importorskip("handviz.fitting")
+    import pickle
+    from pathlib import Path
+
+    from handviz.depth import open_recording, segment_hand
+    from handviz.fitting import fit_frame
+    from handviz.fitting.frame import image_evidence
+    from handviz.fitting.recording import SegmentedDepth
+    from handviz.viewer.fitproc import pack_depth, unpack_depth
+    from handviz.viewer.fitting import ProcessFitRunner
+
+    rec = open_recording(Path(__file__).parents[2] / "demo_data" / "open_to_fist.npz")
+    frame = rec[20]
+    seg = segment_hand(frame)
+    depth = SegmentedDepth.of(seg, frame.intrinsics)
+    assert depth.scene is not None and depth.arm_axis is not None
+    back = unpack_depth(pickle.loads(pickle.dumps(pack_depth(depth))))
+    np.testing.assert_array_equal(back.arm_axis, depth.arm_axis)
+    for stride in (1, 2):
+        a, b = image_evidence(depth, stride), image_evidence(back, stride)
+        assert (a.u0, a.v0) == (b.u0, b.v0)
+        np.testing.assert_array_equal(a.scene, b.scene)
+    init = rec.theta[20] + 4.0
+    here = fit_frame(seg.points, model, depth=depth, init=init)
+    runner = ProcessFitRunner(model)
+    try:
+        there = runner(FitJob("fit", 20, seg.points, depth, init))
+    finally:
+        runner.close()
+    np.testing.assert_allclose(there.theta, here.theta, atol=1e-9)
