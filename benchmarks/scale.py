@@ -21,7 +21,10 @@ The recordings are synthetic Kinect frames (handviz.depth.synthetic) fitted with
 settings, one task a recording. The load average is printed beside the figures: on a shared
 machine, other processes take cores from the workers and the frames per second drop.
 
-Run: python benchmarks/scale.py [--recordings 8] [--frames 24] [--engines local,dask]
+Each engine runs 1 and 2 workers in turn, ``--repeats`` times; the speedup is the ratio of the
+median frames per second (the median run's other figures are printed with it).
+
+Run: python benchmarks/scale.py [--recordings 8] [--frames 24] [--engines local,dask] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -95,19 +98,21 @@ def warm_up(engine, path: Path) -> None:
     engine.progress()
 
 
-def tree_cpu() -> float:
-    """CPU seconds this process and its children (workers, spawned helpers) have used."""
+def tree_cpu() -> tuple[float, float]:
+    """CPU seconds this process (the driver; with Dask also its scheduler and nannies) and its
+    children (workers, spawned helpers) have used."""
     import psutil
 
-    total = 0.0
     me = psutil.Process()
-    for proc in [me, *me.children(recursive=True)]:
+    own = sum(me.cpu_times()[:2])
+    children = 0.0
+    for proc in me.children(recursive=True):
         try:
             t = proc.cpu_times()
         except psutil.Error:  # exited meanwhile
             continue
-        total += t.user + t.system
-    return total
+        children += t.user + t.system
+    return own, children
 
 
 def idle_seconds(report, workers: int) -> tuple[float, float, float]:
@@ -131,9 +136,11 @@ def timed_run(name: str, workers: int, recordings: list[Path], out: Path, **chun
     try:
         warm_up(engine, recordings[0])
         outs = [out / f"{name}-{workers}-{p.stem}.fits.json" for p in recordings]
-        cpu_before = tree_cpu()
+        own_before, children_before = tree_cpu()
         report = fit_recordings(recordings, outs, engine, **chunking)
-        cpu = tree_cpu() - cpu_before
+        own_after, children_after = tree_cpu()
+        driver = own_after - own_before
+        cpu = driver + children_after - children_before
     finally:
         engine.close()
     assert not report.failed, [o.error for o in report.failed]
@@ -149,6 +156,9 @@ def timed_run(name: str, workers: int, recordings: list[Path], out: Path, **chun
         "fit_per_task": fitting / tasks,
         "overhead_per_task": overhead,
         "overhead_share": overhead / (fitting / tasks),
+        # the part of it in the workers' processes: what a worker pays on a cluster whose
+        # scheduler runs elsewhere
+        "worker_overhead_share": max(0.0, cpu - driver - fitting) / fitting,
         "gap_per_task": gaps / tasks,
         "core_share": fitting / report.task_fit_seconds,
         "head_share": head / worker_time,
@@ -171,7 +181,8 @@ def describe(name: str, workers: int, r: dict) -> str:
         f"{r['tasks']} tasks, {r['wall']:.1f} s)   [{load()}]\n"
         f"      fitting {r['fit_per_task']:.3f} s CPU a task; engine overhead "
         f"{r['overhead_per_task'] * 1000:.1f} ms a task = {r['overhead_share']:.1%} of fitting "
-        f"(goal < 5%; dispatch gap {r['gap_per_task'] * 1000:.1f} ms of it)\n"
+        f"(goal < 5%; dispatch gap {r['gap_per_task'] * 1000:.1f} ms of it; in the workers' "
+        f"processes {r['worker_overhead_share']:.1%})\n"
         f"      the tasks had {r['core_share']:.0%} of a core; workers idle "
         f"{r['head_share']:.1%} of the run before their first task, {r['tail_share']:.1%} "
         f"after their last"
@@ -210,6 +221,7 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=24, help="frames a recording")
     ap.add_argument("--engines", default="local,dask")
     ap.add_argument("--chunk-test-frames", type=int, default=40)
+    ap.add_argument("--repeats", type=int, default=3, help="runs of 1 and 2 workers, in turn")
     args = ap.parse_args()
     print(f"machine: {os.cpu_count()} CPUs, {load()}; shared with other work, figures are noisy")
     alone, pair, ceiling = machine_ceiling()
@@ -223,13 +235,24 @@ def main() -> int:
         print(f"{args.recordings} recordings x {args.frames} frames, whole recordings as tasks")
         costs = None
         for name in args.engines.split(","):
-            runs = {}
-            for workers in (1, 2):
-                r = runs[workers] = timed_run(name, workers, recordings, tmp)
-                print(describe(name, workers, r))
-                costs = costs or frame_costs(r["outs"])
-            one, two = runs[1], runs[2]
+            # 1 and 2 workers in turn, --repeats times: this machine's speed drifts by a
+            # quarter from one minute to the next, and a drift between the two runs of a single
+            # pair moves their ratio as much; the medians of interleaved runs do not follow it
+            runs: dict[int, list[dict]] = {1: [], 2: []}
+            for _ in range(args.repeats):
+                for workers in (1, 2):
+                    r = timed_run(name, workers, recordings, tmp)
+                    runs[workers].append(r)
+                    print(describe(name, workers, r))
+                    costs = costs or frame_costs(r["outs"])
+            one, two = (sorted(runs[w], key=lambda r: r["fps"])[len(runs[w]) // 2] for w in (1, 2))
             speedup = two["fps"] / one["fps"]
+            pairs = [b["fps"] / a["fps"] for a, b in zip(runs[1], runs[2], strict=True)]
+            print(
+                f"  {name:5s} median frames/s {one['fps']:.1f} (1 worker) and {two['fps']:.1f} "
+                f"(2 workers) of {args.repeats} runs each; the pairs' ratios "
+                + ", ".join(f"{x:.2f}" for x in pairs)
+            )
             print(
                 f"  {name:5s} speedup 2 vs 1 workers: {speedup:.2f}x (goal >= 1.8x); fitting "
                 f"CPU a task {two['fit_per_task'] / one['fit_per_task'] - 1:+.1%} with 2 workers "
