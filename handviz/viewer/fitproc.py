@@ -67,11 +67,22 @@ def read_message(stream: BinaryIO) -> object:
     return pickle.loads(data)
 
 
+def warm_up(model: Any, fit_frame: Any) -> None:
+    """One small fit from a pose, before the first job: it loads the compiled kernels (from
+    numba's cache, or compiling them on a fresh install: about 5 s) while nobody waits."""
+    theta = np.zeros(21)
+    theta[:3] = (0.0, -60.0, -500.0)
+    joints = model.forward_batch(theta[None])[0]
+    points = np.repeat(joints, 3, axis=0) + np.random.default_rng(0).normal(size=(60, 3))
+    fit_frame(points, model, init=theta)
+
+
 def serve(stdin: BinaryIO, stdout: BinaryIO) -> None:
     from handviz.fitting import Tracker, fit_frame
     from handviz.model import HandGeometry, HandModel
 
     model = HandModel(HandGeometry.model_validate_json(read_message(stdin)))
+    warm_up(model, fit_frame)
     tracker = None
     while True:
         try:

@@ -211,3 +211,28 @@ def test_the_fitting_process_gets_what_handviz_fit_gets(model):
     finally:
         runner.close()
     np.testing.assert_allclose(there.theta, here.theta, atol=1e-9)
+
+
+def test_the_fitting_process_loads_the_compiled_kernels_before_the_first_job():
+    # in a fresh interpreter, as the viewer's fitting process starts: none is loaded before
+    # the warm-up, every one the fits use after it
+    import json
+    import subprocess
+    import sys
+
+    code = (
+        "from handviz import HandModel\n"
+        "from handviz.fitting import fit_frame\n"
+        "from handviz.fitting import kernels\n"
+        "from handviz.model import sdf_kernels\n"
+        "from handviz.viewer.fitproc import warm_up\n"
+        "loops = [kernels.normal_loop, kernels.model_to_data_loop, sdf_kernels.nearest_loop]\n"
+        "print([len(k.signatures) for k in loops])\n"
+        "warm_up(HandModel(), fit_frame)\n"
+        "print([len(k.signatures) for k in loops])\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    ).stdout.split("\n")
+    assert out[0] == "[0, 0, 0]"
+    assert all(n >= 1 for n in json.loads(out[1]))
