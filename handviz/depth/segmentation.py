@@ -344,11 +344,7 @@ def _find_hand(
     vv += sv.start
     uu += su.start
     pts = _coarse_points(coarse.d, vv, uu, intr, s)
-    pitch = coarse.mm_per_px[vv, uu]
-    area = pitch**2
-    body_contact = coarse.body_contact[vv, uu]
-    border_contact = coarse.border_contact[vv, uu]
-    anchor = body_contact | border_contact
+    anchor = coarse.body_contact[vv, uu] | coarse.border_contact[vv, uu]
     hl = p.hand_length_mm
     if anchor.any():
         a_ref = pts[anchor].mean(axis=0)
@@ -369,8 +365,7 @@ def _find_hand(
     pieces, _ = ndi.label(img, structure=_SQUARE)
     piece = pieces[vv - v_lo, uu - u_lo]
     same = piece == piece[tip_k]
-    vv, uu, pts, pitch, area = vv[same], uu[same], pts[same], pitch[same], area[same]
-    body_contact, border_contact = body_contact[same], border_contact[same]
+    vv, uu, pts = vv[same], uu[same], pts[same]
     rel = pts - tip
     dist_tip = np.linalg.norm(rel, axis=1)
     near = dist_tip <= p.max_reach * hl
