@@ -181,14 +181,20 @@ def place_wrists(data: ModelData, thetas: np.ndarray, centroid: np.ndarray) -> n
     return out
 
 
-def global_starts(data: ModelData, obs: Observation, rng: np.random.Generator) -> np.ndarray:
-    """Starting poses (N, 21) for the global search: orientations that agree with the cloud's
-    principal axes, and a grid over the ranges, each with the open and the half-closed hand."""
-    orient = np.concatenate([_principal_orientations(obs.points, rng), _grid_orientations()])
+def starts_of(data: ModelData, obs: Observation, orient: np.ndarray) -> np.ndarray:
+    """Starting poses (O * F, 21): each orientation (O, 3) with each finger set, the wrist
+    placed behind the cloud's centroid."""
     fingers = _finger_sets()
     starts = np.repeat(fingers[None], len(orient), axis=0)  # (O, F, 21)
     starts[:, :, _ANGLES] = orient[:, None, :]
     return place_wrists(data, starts.reshape(-1, 21), obs.centroid)
+
+
+def global_starts(data: ModelData, obs: Observation, rng: np.random.Generator) -> np.ndarray:
+    """Starting poses (N, 21) for the global search: orientations that agree with the cloud's
+    principal axes, and a grid over the ranges, each with the open and the half-closed hand."""
+    orient = np.concatenate([_principal_orientations(obs.points, rng), _grid_orientations()])
+    return starts_of(data, obs, orient)
 
 
 #: rolls of the hand about the arm's axis tried from a segmentation's arm axis (degrees)
@@ -213,11 +219,7 @@ def arm_orientations(arm_axis: np.ndarray) -> np.ndarray:
 
 def arm_starts(data: ModelData, obs: Observation, arm_axis: np.ndarray) -> np.ndarray:
     """Starting poses (N, 21) along the segmentation's arm axis, open and half closed."""
-    orient = arm_orientations(arm_axis)
-    fingers = _finger_sets()
-    starts = np.repeat(fingers[None], len(orient), axis=0)
-    starts[:, :, _ANGLES] = orient[:, None, :]
-    return place_wrists(data, starts.reshape(-1, 21), obs.centroid)
+    return starts_of(data, obs, arm_orientations(arm_axis))
 
 
 def search_box(centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
