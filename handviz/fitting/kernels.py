@@ -129,6 +129,8 @@ def model_to_data_loop(
             r1, r2 = 0.0, 0.0
             d1x, d1y, d1z, d2y, d2z = 0.0, 0.0, 0.0, 0.0, 0.0
             if wx * px + wy * py + wz * pz < 0.0:  # facing the camera at the world origin
+                # pixel centres are integers in the image (u = fx X / Z + cx); in the crop they
+                # are shifted by half a pixel, so that floor gives the pixel a point falls in
                 z = max(-pz, 1e-3)
                 u = fx * px / z + (cx + 0.5 - u0)
                 v = fy * -py / z + (cy + 0.5 - v0)

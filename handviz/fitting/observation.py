@@ -122,17 +122,6 @@ class ImageEvidence:
         depth = _nearest_surface(mask, depth)
         return cls(f, f, 0.0, 0.0, u0, v0, silhouette, depth, _nearest(silhouette))
 
-    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """World points (..., 3) to crop coordinates u, v and camera Z.
-
-        Pixel centres are integers in the image (``u = fx X / Z + cx``); the crop coordinates
-        are shifted by half a pixel so that ``floor`` gives the pixel a point falls in.
-        """
-        z_cam = np.maximum(-points[..., 2], 1e-3)
-        u = self.fx * points[..., 0] / z_cam + (self.cx + 0.5 - self.u0)
-        v = self.fy * -points[..., 1] / z_cam + (self.cy + 0.5 - self.v0)
-        return u, v, z_cam
-
 
 def _nearest_surface(valid: np.ndarray, depth: np.ndarray) -> np.ndarray:
     """The smallest valid depth in each pixel's 3x3 neighbourhood (0 where there is none)."""
