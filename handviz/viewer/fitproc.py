@@ -34,8 +34,8 @@ def pack_depth(depth: Any) -> tuple | None:
     if depth is None:
         return None
     scene, window = getattr(depth, "scene", None), None
-    rows, cols = np.nonzero(depth.mask)
-    if scene is not None and rows.size:
+    if scene is not None and depth.mask.any():
+        rows, cols = np.nonzero(depth.mask)
         v0, u0 = max(int(rows.min()) - SCENE_MARGIN, 0), max(int(cols.min()) - SCENE_MARGIN, 0)
         v1, u1 = int(rows.max()) + SCENE_MARGIN + 1, int(cols.max()) + SCENE_MARGIN + 1
         window = (np.array(scene[v0:v1, u0:u1]), v0, u0)
