@@ -7,11 +7,9 @@ frame without a hand), collected in a :class:`ChunkResult`; the driver stitches 
 
 from __future__ import annotations
 
-import json
 import os
 import socket
 import time
-import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -81,55 +79,17 @@ def open_chunk(path: str | Path, start: int, stop: int):
     """The recording at ``path`` with frames ``start <= i < stop`` readable (others raise
     IndexError), for a task that fits only those.
 
-    A native ``.npz`` holds its depth images as one compressed array, and opening it decodes
-    and keeps them all: about 3 ms and 0.6 MB a 640x480 frame, which every chunk of a long
-    recording would pay for the whole recording again. Here the stream is decompressed only up
-    to ``stop`` (a zip stream cannot skip: a late chunk still pays for the frames before it)
-    and only the chunk's frames are kept, so a task's memory is its chunk's. Any other kind of
-    recording (its frames are decoded on access), or an ``.npz`` this does not take, is opened
-    by :func:`open_frames`, which also names the file and the problem of one that cannot be
-    read.
+    A native ``.npz`` is read with :func:`handviz.depth.recordings.read_native` for those
+    frames alone: the whole recording would cost every chunk about 3 ms and 0.6 MB a 640x480
+    frame, and a task's memory is then its chunk's. Any other kind of recording decodes its
+    frames on access and is opened by :func:`open_frames`.
     """
     path = Path(path)
     if path.suffix.lower() == ".npz" and path.is_file():
-        try:
-            return _native_chunk(path, start, stop)
-        except Exception:  # noqa: BLE001 - the full reader says what is wrong
-            pass
+        from handviz.depth.recordings import read_native
+
+        return read_native(path, range(start, stop))
     return open_frames(path)
-
-
-def _native_chunk(path: Path, start: int, stop: int):
-    from handviz.depth.camera import Intrinsics
-    from handviz.depth.recordings import Recording
-
-    with np.load(path, allow_pickle=False) as npz:
-        small = {k: npz[k] for k in ("intrinsics", "timestamps", "theta", "meta") if k in npz}
-    fmt = np.lib.format
-    with zipfile.ZipFile(path) as archive, archive.open("depth.npy") as member:
-        version = fmt.read_magic(member)
-        header = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
-        shape, fortran_order, dtype = header(member)
-        n, h, w = shape
-        if fortran_order or dtype != np.uint16 or small["timestamps"].shape != (n,):
-            raise ValueError("not a native recording this reader takes")
-        if not 0 <= start < stop <= n:
-            raise ValueError(f"chunk [{start}, {stop}) outside {n} frames")
-        frame_bytes = h * w * dtype.itemsize
-        member.seek(member.tell() + start * frame_bytes)  # decompresses up to there, keeps none
-        raw = member.read((stop - start) * frame_bytes)
-    depth = np.frombuffer(raw, dtype=dtype).reshape(stop - start, h, w)
-
-    def load(i: int) -> np.ndarray:
-        if not start <= i < stop:
-            raise IndexError(f"{path}: frame {i} is outside the chunk [{start}, {stop}) read")
-        return depth[i - start].astype(np.float32)
-
-    theta = small.get("theta")
-    theta = None if theta is None else theta.astype(float)
-    meta = json.loads(str(small["meta"])) if "meta" in small else {}
-    intrinsics = Intrinsics.from_array(small["intrinsics"], w, h)
-    return Recording(path.stem, path, intrinsics, small["timestamps"], load, theta, meta=meta)
 
 
 def count_frames(path: str | Path) -> int:

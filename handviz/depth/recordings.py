@@ -168,26 +168,28 @@ def _to_uint16_mm(depth_mm: np.ndarray) -> np.ndarray:
 # -- the native format ---------------------------------------------------------------------------
 def _check_native(
     where: str,
-    depth: np.ndarray,
+    depth_shape: tuple[int, ...],
+    depth_dtype: np.dtype,
     intrinsics: np.ndarray,
     timestamps: np.ndarray,
     theta: np.ndarray | None,
 ) -> None:
-    """Raise RecordingError (prefixed by ``where``) for any array that breaks the format."""
-    if depth.dtype != np.uint16:
-        raise RecordingError(f"{where}: 'depth' must be uint16 mm, got dtype {depth.dtype}")
-    if depth.ndim != 3 or depth.shape[0] == 0 or 0 in depth.shape:
+    """Raise RecordingError (prefixed by ``where``) for any array that breaks the format (of
+    the depth images only their shape and dtype: a reader may not have decoded them all)."""
+    if depth_dtype != np.uint16:
+        raise RecordingError(f"{where}: 'depth' must be uint16 mm, got dtype {depth_dtype}")
+    if len(depth_shape) != 3 or 0 in depth_shape:
         raise RecordingError(
-            f"{where}: 'depth' must have shape (N, H, W) with N >= 1, got {depth.shape}"
+            f"{where}: 'depth' must have shape (N, H, W) with N >= 1, got {depth_shape}"
         )
-    n = depth.shape[0]
+    n = depth_shape[0]
     if intrinsics.shape != (4,) or not np.issubdtype(intrinsics.dtype, np.number):
         raise RecordingError(
             f"{where}: 'intrinsics' must be 4 numbers fx, fy, cx, cy, got shape "
             f"{intrinsics.shape} dtype {intrinsics.dtype}"
         )
     try:
-        Intrinsics.from_array(intrinsics, depth.shape[2], depth.shape[1])
+        Intrinsics.from_array(intrinsics, depth_shape[2], depth_shape[1])
     except ValueError as exc:
         raise RecordingError(f"{where}: bad 'intrinsics' {intrinsics.tolist()}: {exc}") from None
     if timestamps.shape != (n,) or not np.issubdtype(timestamps.dtype, np.number):
@@ -248,7 +250,7 @@ def save_recording(
     intr = np.asarray(intrinsics, dtype=float)
     stamps = np.asarray(timestamps, dtype=float)
     th = None if theta is None else np.asarray(theta, dtype=float)
-    _check_native(str(path), depth, intr, stamps, th)
+    _check_native(str(path), depth.shape, depth.dtype, intr, stamps, th)
     arrays = {"depth": depth, "intrinsics": intr, "timestamps": stamps}
     if th is not None:
         arrays["theta"] = th
@@ -268,8 +270,40 @@ def save_recording(
     return path
 
 
-def read_native(path: str | Path) -> Recording:
-    """Read a native ``.npz`` recording, checking every key, shape and dtype."""
+def _read_depth_frames(path: Path, frames: range):
+    """The depth images ``frames`` (consecutive) of a native recording, read from its zip
+    stream: (the shape of all, dtype, the frames' array), or None for a layout this does not
+    take (Fortran order, another .npy header version)."""
+    fmt = np.lib.format
+    with zipfile.ZipFile(path) as archive, archive.open("depth.npy") as member:
+        version = fmt.read_magic(member)
+        if version not in ((1, 0), (2, 0)):
+            return None
+        header = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+        shape, fortran_order, dtype = header(member)
+        if fortran_order or len(shape) != 3:
+            return None
+        n, h, w = shape
+        if not 0 <= frames.start < frames.stop <= n:
+            raise RecordingError(
+                f"{path}: frames [{frames.start}, {frames.stop}) beyond its {n} frames"
+            )
+        frame_bytes = h * w * dtype.itemsize
+        member.seek(member.tell() + frames.start * frame_bytes)  # decompresses, keeps none
+        raw = member.read(len(frames) * frame_bytes)
+    if len(raw) < len(frames) * frame_bytes:
+        raise EOFError("the depth images end early")
+    return shape, dtype, np.frombuffer(raw, dtype=dtype).reshape(len(frames), h, w)
+
+
+def read_native(path: str | Path, frames: range | None = None) -> Recording:
+    """Read a native ``.npz`` recording, checking every key, shape and dtype.
+
+    ``frames`` (indices ``start <= i < stop``): only those depth images are decompressed and
+    kept, for a task that fits part of a long recording (a whole one costs about 3 ms and
+    0.6 MB a 640x480 frame). A zip stream cannot skip, so the frames before are decompressed
+    and dropped; those after are not read at all. Other frames then raise IndexError.
+    """
     path = Path(path)
     try:
         with np.load(path, allow_pickle=False) as npz:
@@ -280,7 +314,18 @@ def read_native(path: str | Path) -> Recording:
                     f"{path}: missing key(s) {', '.join(map(repr, missing))} "
                     f"(it has {sorted(keys) or 'none'}; a recording needs {list(NATIVE_KEYS)})"
                 )
-            arrays = {k: npz[k] for k in keys & {*NATIVE_KEYS, "theta", "meta"}}
+            wanted = {*NATIVE_KEYS, "theta", "meta"} - ({"depth"} if frames else set())
+            arrays = {k: npz[k] for k in keys & wanted}
+        streamed = _read_depth_frames(path, frames) if frames else None
+        if streamed is not None:
+            shape, dtype, depth = streamed
+            first = frames.start
+        else:
+            if "depth" not in arrays:  # a layout the stream reader does not take: all frames
+                with np.load(path, allow_pickle=False) as npz:
+                    arrays["depth"] = npz["depth"]
+            depth, first = arrays["depth"], 0
+            shape, dtype = depth.shape, depth.dtype
     except RecordingError:
         raise
     except FileNotFoundError:
@@ -290,20 +335,23 @@ def read_native(path: str | Path) -> Recording:
         raise RecordingError(
             f"{path}: not a readable .npz recording (corrupt or truncated?): {exc}"
         ) from None
-    depth = arrays["depth"]
     theta = arrays.get("theta")
-    _check_native(str(path), depth, arrays["intrinsics"], arrays["timestamps"], theta)
+    _check_native(str(path), shape, dtype, arrays["intrinsics"], arrays["timestamps"], theta)
     meta = {}
     if "meta" in arrays:
         try:
             meta = json.loads(str(arrays["meta"]))
         except json.JSONDecodeError as exc:
             raise RecordingError(f"{path}: 'meta' is not valid JSON: {exc}") from None
-    n, h, w = depth.shape
+    n, h, w = shape
     intr = Intrinsics.from_array(arrays["intrinsics"], w, h)
 
     def load(i: int) -> np.ndarray:
-        return depth[i].astype(np.float32)
+        if streamed is not None and i not in frames:
+            raise IndexError(
+                f"{path}: frame {i} is outside the chunk [{frames.start}, {frames.stop}) read"
+            )
+        return depth[i - first].astype(np.float32)
 
     theta = None if theta is None else theta.astype(float)
     return Recording(path.stem, path, intr, arrays["timestamps"], load, theta, meta=meta)
