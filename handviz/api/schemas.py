@@ -109,7 +109,12 @@ class FKBatchRequest(_HandOptions):
         Annotated[
             list[StrictFloat],
             WithJsonSchema(
-                {"type": "array", "items": {"type": "number"}, "minItems": 21, "maxItems": 21}
+                {
+                    "type": "array",
+                    "items": {"type": "number"},
+                    "minItems": N_PARAMETERS,
+                    "maxItems": N_PARAMETERS,
+                }
             ),
         ]
     ] = Field(min_length=1, description=f"poses, each the 21 values in the seed's order: {_ORDER}")

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from handviz.depth.camera import Intrinsics, backproject, downsample
+from handviz.model.parameters import N_PARAMETERS
 
 
 @dataclass
@@ -37,8 +38,8 @@ class DepthFrame:
         self.depth = depth
         if self.theta is not None:
             theta = np.asarray(self.theta, dtype=float)
-            if theta.shape != (21,):
-                raise ValueError(f"theta must have 21 values, got shape {theta.shape}")
+            if theta.shape != (N_PARAMETERS,):
+                raise ValueError(f"theta must have {N_PARAMETERS} values, got shape {theta.shape}")
             self.theta = theta
         self.timestamp = float(self.timestamp)
         self.index = int(self.index)

@@ -31,7 +31,7 @@ import numpy as np
 
 from handviz.depth.camera import KINECT_V1, SR305, Intrinsics, project, world_to_camera
 from handviz.depth.frames import DepthFrame
-from handviz.model.parameters import ParameterError, prepare_thetas
+from handviz.model.parameters import N_PARAMETERS, ParameterError, prepare_thetas
 
 
 class RecordingError(ValueError):
@@ -203,9 +203,10 @@ def _check_native(
         k = int(np.argmax(np.diff(timestamps) < 0)) + 1
         raise RecordingError(f"{where}: 'timestamps' go backwards at frame {k}")
     if theta is not None:
-        if theta.shape != (n, 21) or not np.issubdtype(theta.dtype, np.number):
+        if theta.shape != (n, N_PARAMETERS) or not np.issubdtype(theta.dtype, np.number):
             raise RecordingError(
-                f"{where}: 'theta' must have shape ({n}, 21), got {theta.shape} dtype {theta.dtype}"
+                f"{where}: 'theta' must have shape ({n}, {N_PARAMETERS}), got {theta.shape} "
+                f"dtype {theta.dtype}"
             )
         try:
             prepare_thetas(theta)

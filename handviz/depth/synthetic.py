@@ -21,7 +21,14 @@ from scipy.ndimage import gaussian_filter1d
 
 from handviz.depth.camera import KINECT_V1, Intrinsics, _ray_grid
 from handviz.model import HandModel
-from handviz.model.parameters import INDEX, LOWER, UPPER, prepare_theta, prepare_thetas
+from handviz.model.parameters import (
+    INDEX,
+    LOWER,
+    N_PARAMETERS,
+    UPPER,
+    prepare_theta,
+    prepare_thetas,
+)
 
 # Label values of :meth:`SceneRenderer.render` (what each pixel shows).
 NOTHING, HAND, FOREARM, TORSO, WALL = 0, 1, 2, 3, 4
@@ -350,7 +357,7 @@ class SceneRenderer:
 
     def torso_centre(self, thetas: np.ndarray, rng: np.random.Generator | None = None):
         """Where the torso stands for a motion: beside its mean wrist, jittered by ``rng``."""
-        centre = np.asarray(thetas, dtype=float).reshape(-1, 21)[:, :3].mean(axis=0)
+        centre = np.asarray(thetas, dtype=float).reshape(-1, N_PARAMETERS)[:, :3].mean(axis=0)
         centre = centre + np.asarray(self.noise.torso_offset_mm)
         if rng is not None:
             centre = centre + rng.uniform([-30, -40, -40], [30, 40, 60])
@@ -397,7 +404,7 @@ _FIST = {
 
 
 def _pose(values: dict[str, float], n: int) -> np.ndarray:
-    out = np.zeros((n, 21))
+    out = np.zeros((n, N_PARAMETERS))
     for name, v in values.items():
         out[:, INDEX[name]] = v
     return out
@@ -405,7 +412,7 @@ def _pose(values: dict[str, float], n: int) -> np.ndarray:
 
 def _base(n: int, rng: np.random.Generator) -> np.ndarray:
     """The hand held up in front of the camera, palm to the sensor, slightly jittered."""
-    theta = np.zeros((n, 21))
+    theta = np.zeros((n, N_PARAMETERS))
     theta[:, :3] = [-120.0, -90.0, -650.0] + rng.uniform([-30, -20, -60], [30, 20, 60])
     theta[:, INDEX["pitch"]] = rng.uniform(0.0, 15.0)
     theta[:, INDEX["roll"]] = rng.uniform(-10.0, 10.0)
@@ -486,7 +493,9 @@ def random_walk(n_frames: int, seed: int = 0, fps: float = 30.0) -> np.ndarray:
     for name, (a, b) in _WALK_RANGES.items():
         lo[INDEX[name]], hi[INDEX[name]] = a, b
     # low-pass noise, squashed into (0, 1) so every value stays strictly inside its range
-    raw = gaussian_filter1d(rng.standard_normal((n_frames + 60, 21)), sigma=0.4 * fps, axis=0)
+    raw = gaussian_filter1d(
+        rng.standard_normal((n_frames + 60, N_PARAMETERS)), sigma=0.4 * fps, axis=0
+    )
     raw = raw[30 : 30 + n_frames] / max(raw.std(), 1e-9)
     w = 1.0 / (1.0 + np.exp(-1.2 * raw))
     return _finish(lo + (hi - lo) * w)

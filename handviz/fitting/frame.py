@@ -9,7 +9,6 @@ wrist placed so that the model sits just behind the cloud's centroid, as seen fr
 from __future__ import annotations
 
 import time
-import weakref
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -22,29 +21,26 @@ from handviz.fitting.energies.data_to_model import (
     beyond_wrist,
     nearest_distance,
 )
-from handviz.fitting.kinematics import ModelData, PoseBatch
 from handviz.fitting.observation import ImageEvidence, Observation
 from handviz.fitting.results import FitError, FitResult
 from handviz.fitting.settings import FitSettings
 from handviz.fitting.solvers import gauss_newton, hybrid_search
 from handviz.fitting.solvers.hybrid import RIGID, select_diverse
 from handviz.model import HandModel
-from handviz.model.parameters import INDEX, LOWER, UPPER, ParameterError, prepare_theta
+from handviz.model.jacobians import ModelData, PoseBatch, model_data
+from handviz.model.parameters import (
+    INDEX,
+    LOWER,
+    N_PARAMETERS,
+    UPPER,
+    ParameterError,
+    prepare_theta,
+)
 
-_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 #: how far behind the visible surface the model's centre lies, on average (mm)
 _DEPTH_BEHIND = 10.0
 #: the swarm's wrist-position box: this far around the start's wrist (mm)
 _POSITION_SPAN = 120.0
-
-
-def model_data(model: HandModel) -> ModelData:
-    """The fitting view of a model, computed once per model object."""
-    data = _CACHE.get(model)
-    if data is None:
-        data = ModelData(model)
-        _CACHE[model] = data
-    return data
 
 
 def image_evidence(depth: object, stride: int = 1) -> ImageEvidence | None:
@@ -163,8 +159,8 @@ def _grid_orientations() -> np.ndarray:
 
 
 def _finger_sets() -> np.ndarray:
-    open_hand = np.zeros(21)
-    half = np.zeros(21)
+    open_hand = np.zeros(N_PARAMETERS)
+    half = np.zeros(N_PARAMETERS)
     half[_FLEX] = 0.4 * UPPER[_FLEX]
     half[INDEX["mcp_z_T"]] = -40.0
     return np.stack([open_hand, half])
@@ -187,7 +183,7 @@ def starts_of(data: ModelData, obs: Observation, orient: np.ndarray) -> np.ndarr
     fingers = _finger_sets()
     starts = np.repeat(fingers[None], len(orient), axis=0)  # (O, F, 21)
     starts[:, :, _ANGLES] = orient[:, None, :]
-    return place_wrists(data, starts.reshape(-1, 21), obs.centroid)
+    return place_wrists(data, starts.reshape(-1, N_PARAMETERS), obs.centroid)
 
 
 def global_starts(data: ModelData, obs: Observation, rng: np.random.Generator) -> np.ndarray:

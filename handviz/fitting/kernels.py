@@ -1,5 +1,5 @@
 """Compiled normal equations of moment-form residual rows (see
-:meth:`handviz.fitting.kinematics.Rows.normal_equations` for the algebra).
+:meth:`handviz.fitting.rows.Rows.add_normal_equations` for the algebra).
 
 Row i of the Jacobian is ``q_i @ T_s`` with T_s the (6, 21) table of its segment s, so
 ``J^T J = sum_s T_s^T (sum_i q_i q_i^T) T_s`` and ``J^T r = sum_s T_s^T (sum_i q_i r_i)``.

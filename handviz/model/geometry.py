@@ -19,28 +19,17 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from handviz.model.parameters import FINGERS
+from handviz.model.fingers import (  # noqa: F401 (names re-exported)
+    FINGER_JOINTS,
+    FINGER_SEGMENTS,
+    FINGERS,
+    JOINT_NAMES,
+    SEGMENT_NAMES,
+)
 
 PositiveMM = Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)]
 CoordMM = Annotated[float, Field(ge=-1000, le=1000, allow_inf_nan=False)]
 Vec3 = tuple[CoordMM, CoordMM, CoordMM]
-
-#: Segment names of each finger, proximal to distal.
-FINGER_SEGMENTS: dict[str, tuple[str, ...]] = {
-    "T": ("proximal", "distal"),
-    **{f: ("proximal", "middle", "distal") for f in ("I", "M", "R", "L")},
-}
-#: Joint names of each finger, proximal to distal (the thumb's IP joint is named "dip").
-FINGER_JOINTS: dict[str, tuple[str, ...]] = {
-    "T": ("mcp", "dip", "tip"),
-    **{f: ("mcp", "pip", "dip", "tip") for f in ("I", "M", "R", "L")},
-}
-SEGMENT_NAMES: tuple[str, ...] = ("palm",) + tuple(
-    f"{f}_{s}" for f in FINGERS for s in FINGER_SEGMENTS[f]
-)
-JOINT_NAMES: tuple[str, ...] = ("wrist",) + tuple(
-    f"{f}_{j}" for f in FINGERS for j in FINGER_JOINTS[f]
-)
 
 
 class FingerGeometry(BaseModel):

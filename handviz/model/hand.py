@@ -17,7 +17,12 @@ from handviz.model.geometry import (
     default_geometry,
     primitives,
 )
-from handviz.model.parameters import PARAMETER_NAMES, prepare_theta, prepare_thetas
+from handviz.model.parameters import (
+    N_PARAMETERS,
+    PARAMETER_NAMES,
+    prepare_theta,
+    prepare_thetas,
+)
 
 Theta = Mapping[str, float] | Sequence[float] | np.ndarray
 
@@ -101,5 +106,5 @@ class HandModel:
         """The posed model as one ``trimesh.Trimesh`` in world coordinates (mm)."""
         import trimesh
 
-        theta = np.zeros(21) if theta is None else theta
+        theta = np.zeros(N_PARAMETERS) if theta is None else theta
         return trimesh.util.concatenate(self.mesh_parts(theta, clamp))

@@ -30,7 +30,8 @@ from typing import Literal
 
 import numpy as np
 
-from handviz.model.geometry import FINGER_JOINTS, JOINT_NAMES, SEGMENT_NAMES, HandGeometry
+from handviz.model.fingers import FINGER, FINGER_TABLE, JOINT_NAMES, JOINT_SEGMENT, SEGMENT_NAMES
+from handviz.model.geometry import HandGeometry
 from handviz.model.parameters import DIP_PER_PIP, FINGERS, INDEX
 
 # -- the seed's elementary matrices, batched over any leading shape ----------------------------
@@ -117,10 +118,6 @@ class Factor:
         }
 
 
-def _third_parameter(f: str) -> str:
-    return "dip_T" if f == "T" else f"pip_{f}"
-
-
 def factor_chain(segment: str, theta: np.ndarray, geometry: HandGeometry) -> list[Factor]:
     """The seed's factors of ``segment`` in product order (left to right), with their numbers.
 
@@ -160,9 +157,9 @@ def factor_chain(segment: str, theta: np.ndarray, geometry: HandGeometry) -> lis
         return chain
     f, part = segment.split("_")
     rest = geometry.joint_rest()
-    names = FINGER_JOINTS[f]
-    j, m = rest[f"{f}_mcp"], rest[f"{f}_{names[1]}"]
-    mcp, second = f"{f}_mcp", f"{f}_{names[1]}"
+    finger = FINGER[f]
+    mcp, second = finger.joint_names[:2]
+    j, m = rest[mcp], rest[second]
     chain += [
         tr("T4", j, "Tr(j)", None, mcp),
         rot("T2", "x", f"mcp_x_{f}", deg[f"mcp_x_{f}"], mcp),
@@ -170,12 +167,12 @@ def factor_chain(segment: str, theta: np.ndarray, geometry: HandGeometry) -> lis
     ]
     if part == "proximal":
         return chain + [tr("T1", -j, "Tr(-j)", None, mcp)]
-    third = _third_parameter(f)
+    third = finger.flexion
     chain += [
         tr("P3", [0.0, m[1] - j[1], 0.0], "Tr(0, Ln, 0)", None, second),
         rot("P2", "x", third, deg[third], second),
     ]
-    if part == "middle" or f == "T":
+    if part == "middle" or not finger.coupled:
         return chain + [tr("P1", -m, "Tr(-m)", None, second)]
     q = rest[f"{f}_dip"]
     dip_deg = DIP_PER_PIP * deg[third]
@@ -190,19 +187,11 @@ def factor_chain(segment: str, theta: np.ndarray, geometry: HandGeometry) -> lis
     ]
 
 
-def chain_product(chain: list[Factor]) -> np.ndarray:
-    """The product of a factor chain, left to right."""
-    out = np.eye(4)
-    for factor in chain:
-        out = out @ factor.matrix
-    return out
-
-
 # -- batched products ----------------------------------------------------------------------------
 
 _MCP_X = np.array([INDEX[f"mcp_x_{f}"] for f in FINGERS])
 _MCP_Z = np.array([INDEX[f"mcp_z_{f}"] for f in FINGERS])
-_THIRD = np.array([INDEX[_third_parameter(f)] for f in FINGERS])
+_THIRD = np.array([INDEX[f.flexion] for f in FINGER_TABLE])
 _YAW, _PITCH, _ROLL = INDEX["yaw"], INDEX["pitch"], INDEX["roll"]
 _YAW_PITCH_ROLL = np.array([_YAW, _PITCH, _ROLL])
 
@@ -226,15 +215,8 @@ def chain_constants(geometry: HandGeometry) -> _ChainConstants:
     for k, f in enumerate(FINGERS):
         g = geometry.lengths(f)
         lengths[k, : len(g)] = g
-    seg_of = {"wrist": "palm"}
-    for f in FINGERS:
-        n = FINGER_JOINTS[f]
-        seg_of[f"{f}_mcp"] = f"{f}_proximal"
-        seg_of[f"{f}_{n[1]}"] = f"{f}_distal" if f == "T" else f"{f}_middle"
-        for name in n[2:]:
-            seg_of[f"{f}_{name}"] = f"{f}_distal"
     j = np.array([rest[f"{f}_mcp"] for f in FINGERS])
-    m = np.array([rest[f"{f}_{FINGER_JOINTS[f][1]}"] for f in FINGERS])
+    m = np.array([rest[f.joint_names[1]] for f in FINGER_TABLE])
     q = np.array([rest[f"{f}_dip"] for f in FINGERS[1:]])
     rest_joints = np.array([rest[name] for name in JOINT_NAMES])
     return _ChainConstants(
@@ -243,8 +225,8 @@ def chain_constants(geometry: HandGeometry) -> _ChainConstants:
         q=q,
         lengths=lengths,
         rest_joints=rest_joints,
-        joint_segment=np.array([SEGMENT_NAMES.index(seg_of[name]) for name in JOINT_NAMES]),
-        rest_joints_h=np.concatenate([rest_joints, np.ones((20, 1))], axis=1)[:, :, None],
+        joint_segment=np.array([SEGMENT_NAMES.index(JOINT_SEGMENT[name]) for name in JOINT_NAMES]),
+        rest_joints_h=np.concatenate([rest_joints, np.ones((len(JOINT_NAMES), 1))], 1)[..., None],
     )
 
 

@@ -13,17 +13,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from handviz.model.fingers import COUPLED_FINGERS, FINGERS  # noqa: F401 (re-exported)
+
 
 @dataclass(frozen=True)
 class Parameter:
-    """One pose parameter: its seed name, unit, range (``None`` = unbounded) and meaning."""
+    """One pose parameter: its seed name and symbol, unit, range (``None`` = unbounded)."""
 
     name: str
+    #: the seed's symbol (LaTeX, as printed in its section 4.2.3.1)
+    symbol: str
     unit: str
     min: float | None
     max: float | None
-    meaning: str
     group: str
+    meaning: str
 
     @property
     def range_text(self) -> str:
@@ -32,41 +36,44 @@ class Parameter:
         return f"[{lo}, {hi}] {self.unit}"
 
 
-def _finger(f: str, label: str, mcp_x: float, mcp_z: tuple[float, float], third: str) -> list:
-    third_max = 90.0 if f == "T" else 120.0
-    third_meaning = "IP flexion" if f == "T" else "PIP flexion"
-    return [
-        Parameter(f"mcp_x_{f}", "deg", 0.0, mcp_x, f"{label} MCP flexion", label),
-        Parameter(f"mcp_z_{f}", "deg", mcp_z[0], mcp_z[1], f"{label} MCP abduction", label),
-        Parameter(f"{third}_{f}", "deg", 0.0, third_max, f"{label} {third_meaning}", label),
-    ]
-
-
-PARAMETERS: tuple[Parameter, ...] = tuple(
-    [
-        Parameter("x", "mm", None, None, "wrist position x (world)", "wrist position"),
-        Parameter("y", "mm", None, None, "wrist position y (world)", "wrist position"),
-        Parameter("z", "mm", None, None, "wrist position z (world)", "wrist position"),
-        Parameter(
-            "yaw", "deg", -90.0, 90.0, "global rotation about the wrist x axis", "wrist rotation"
-        ),
-        Parameter(
-            "pitch", "deg", 0.0, 180.0, "global rotation about the wrist y axis", "wrist rotation"
-        ),
-        Parameter(
-            "roll", "deg", -45.0, 180.0, "global rotation about the wrist z axis", "wrist rotation"
-        ),
-    ]
-    + _finger("T", "thumb", 90.0, (-90.0, 0.0), "dip")
-    + _finger("I", "index", 90.0, (-30.0, 0.0), "pip")
-    + _finger("M", "middle", 95.0, (-5.0, 5.0), "pip")
-    + _finger("R", "ring", 95.0, (0.0, 25.0), "pip")
-    + _finger("L", "little", 95.0, (0.0, 30.0), "pip")
-)
+_ = None  # unbounded
+P = Parameter
+#: The 21 parameters in the seed's order; ranges from its Table 4-1 (spec section 1). The
+#: thumb's third parameter is its IP flexion, which the seed calls ``dip_T``.
+PARAMETERS: tuple[Parameter, ...] = (
+    # name, the seed's symbol, unit, min, max, group, meaning
+    P("x",       r"x",        "mm",  _,     _,     "wrist position", "wrist position x (world)"),
+    P("y",       r"y",        "mm",  _,     _,     "wrist position", "wrist position y (world)"),
+    P("z",       r"z",        "mm",  _,     _,     "wrist position", "wrist position z (world)"),
+    P("yaw",     r"yaw",      "deg", -90.0, 90.0,  "wrist rotation", "palm rotation about wrist x"),
+    P("pitch",   r"pitch",    "deg", 0.0,   180.0, "wrist rotation", "palm rotation about wrist y"),
+    P("roll",    r"roll",     "deg", -45.0, 180.0, "wrist rotation", "palm rotation about wrist z"),
+    P("mcp_x_T", r"mcp\_x_T", "deg", 0.0,   90.0,  "thumb",          "thumb MCP flexion"),
+    P("mcp_z_T", r"mcp\_z_T", "deg", -90.0, 0.0,   "thumb",          "thumb MCP abduction"),
+    P("dip_T",   r"dip_T",    "deg", 0.0,   90.0,  "thumb",          "thumb IP flexion"),
+    P("mcp_x_I", r"mcp\_x_I", "deg", 0.0,   90.0,  "index",          "index MCP flexion"),
+    P("mcp_z_I", r"mcp\_z_I", "deg", -30.0, 0.0,   "index",          "index MCP abduction"),
+    P("pip_I",   r"pip_I",    "deg", 0.0,   120.0, "index",          "index PIP flexion"),
+    P("mcp_x_M", r"mcp\_x_M", "deg", 0.0,   95.0,  "middle",         "middle MCP flexion"),
+    P("mcp_z_M", r"mcp\_z_M", "deg", -5.0,  5.0,   "middle",         "middle MCP abduction"),
+    P("pip_M",   r"pip_M",    "deg", 0.0,   120.0, "middle",         "middle PIP flexion"),
+    P("mcp_x_R", r"mcp\_x_R", "deg", 0.0,   95.0,  "ring",           "ring MCP flexion"),
+    P("mcp_z_R", r"mcp\_z_R", "deg", 0.0,   25.0,  "ring",           "ring MCP abduction"),
+    P("pip_R",   r"pip_R",    "deg", 0.0,   120.0, "ring",           "ring PIP flexion"),
+    P("mcp_x_L", r"mcp\_x_L", "deg", 0.0,   95.0,  "little",         "little MCP flexion"),
+    P("mcp_z_L", r"mcp\_z_L", "deg", 0.0,   30.0,  "little",         "little MCP abduction"),
+    P("pip_L",   r"pip_L",    "deg", 0.0,   120.0, "little",         "little PIP flexion"),
+)  # fmt: skip
+del _, P
 
 PARAMETER_NAMES: tuple[str, ...] = tuple(p.name for p in PARAMETERS)
 N_PARAMETERS = len(PARAMETERS)
 INDEX: dict[str, int] = {name: i for i, name in enumerate(PARAMETER_NAMES)}
+#: The three kinds of parameters, as slices of a pose: the wrist position (mm), the palm's
+#: orientation (yaw, pitch, roll) and the 15 finger angles.
+POSITION = slice(0, 3)
+ORIENTATION = slice(3, 6)
+FINGER_ANGLES = slice(6, N_PARAMETERS)
 
 #: Lower and upper bounds as arrays in the seed's order (+-inf where unbounded).
 LOWER = np.array([-np.inf if p.min is None else p.min for p in PARAMETERS])
@@ -75,9 +82,6 @@ UPPER = np.array([np.inf if p.max is None else p.max for p in PARAMETERS])
 _LO_CHECK = np.where(np.isfinite(LOWER), LOWER, -np.finfo(float).max)
 _HI_CHECK = np.where(np.isfinite(UPPER), UPPER, np.finfo(float).max)
 
-FINGERS: tuple[str, ...] = ("T", "I", "M", "R", "L")
-#: Fingers whose DIP follows the PIP (the thumb's IP is a parameter of its own).
-COUPLED_FINGERS: tuple[str, ...] = ("I", "M", "R", "L")
 #: The seed's kinematic constraint: DIP flexion = 2/3 of PIP flexion for I, M, R, L.
 DIP_PER_PIP = 2.0 / 3.0
 
@@ -112,7 +116,7 @@ def theta_from_mapping(mapping: Mapping[str, object]) -> np.ndarray:
     if unknown:
         raise ParameterError(
             f"unknown parameter name(s) {', '.join(map(repr, unknown))}; "
-            f"the 21 names are: {', '.join(PARAMETER_NAMES)}",
+            f"the {N_PARAMETERS} names are: {', '.join(PARAMETER_NAMES)}",
             unknown[0],
         )
     theta = np.zeros(N_PARAMETERS)
@@ -127,12 +131,17 @@ def theta_to_mapping(theta: Sequence[float] | np.ndarray) -> dict[str, float]:
     return {name: float(v) for name, v in zip(PARAMETER_NAMES, arr, strict=True)}
 
 
-def as_theta_array(theta: Mapping[str, object] | Sequence[float] | np.ndarray) -> np.ndarray:
-    """Either pose shape (mapping or length-21 sequence) as a float 21-array; no range check."""
+def as_theta_array(theta: Mapping[str, object] | Sequence[float] | np.ndarray | str) -> np.ndarray:
+    """Any pose shape (a mapping, 21 numbers, or a preset's name) as a float array of the 21
+    parameters; no range check."""
     if isinstance(theta, Mapping):
         return theta_from_mapping(theta)
-    if isinstance(theta, str | bytes):
-        raise ParameterError(f"a pose must be a mapping or 21 numbers, got a string {theta!r}")
+    if isinstance(theta, str):
+        from handviz.model.presets import preset_theta  # presets are poses by name
+
+        return preset_theta(theta)
+    if isinstance(theta, bytes):
+        raise ParameterError(f"a pose is a mapping or {N_PARAMETERS} numbers, not bytes {theta!r}")
     if not isinstance(theta, np.ndarray):
         theta = list(theta)
         for name, v in zip(PARAMETER_NAMES, theta, strict=False):
@@ -140,7 +149,7 @@ def as_theta_array(theta: Mapping[str, object] | Sequence[float] | np.ndarray) -
     try:
         arr = np.asarray(theta, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise ParameterError(f"a pose must be 21 numbers: {exc}") from None
+        raise ParameterError(f"a pose must be {N_PARAMETERS} numbers: {exc}") from None
     if arr.shape != (N_PARAMETERS,):
         raise ParameterError(
             f"a pose must have {N_PARAMETERS} values in the seed's order "
@@ -211,7 +220,9 @@ def prepare_thetas(thetas: np.ndarray | Sequence, clamp: bool = False) -> tuple[
     try:
         arr = np.asarray(thetas, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise ParameterError(f"poses must be an (N, 21) array of numbers: {exc}") from None
+        raise ParameterError(
+            f"poses must be an (N, {N_PARAMETERS}) array of numbers: {exc}"
+        ) from None
     if arr.ndim != 2 or arr.shape[1] != N_PARAMETERS:
         raise ParameterError(f"poses must be an (N, {N_PARAMETERS}) array, got shape {arr.shape}")
     if clamp:

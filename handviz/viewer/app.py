@@ -18,6 +18,7 @@ import viser
 
 from handviz.model import HandModel
 from handviz.model.geometry import JOINT_NAMES
+from handviz.model.parameters import N_PARAMETERS
 from handviz.model.sdf import signed_distance
 from handviz.resources import resource_dir
 from handviz.viewer.backends import Backends, discover
@@ -101,7 +102,7 @@ class ViewerApp:
         self.current: ViewFrame | None = None
         self.feed: RecordingFeed | LiveFeed | None = None
         self._track_id = 0  # a new track starts with tracking switched on or a new source
-        self.home = np.zeros(21)
+        self.home = np.zeros(N_PARAMETERS)
 
         self.store = PoseStore()
         self.scene = SceneDrawing(self.server, self.model)
@@ -292,7 +293,7 @@ class ViewerApp:
         except Exception:
             traceback.print_exc()
             return
-        self.home = np.zeros(21)
+        self.home = np.zeros(N_PARAMETERS)
         self.home[:3] = wrist
         self.pose_panel.home = self.home
         if not self.store.theta[3:].any():  # nobody has posed the hand yet

@@ -19,6 +19,7 @@ import numpy as np
 
 from handviz.fitting.observation import SCENE_MARGIN
 from handviz.fitting.recording import SegmentedDepth
+from handviz.model.parameters import N_PARAMETERS
 
 
 def write_message(stream: BinaryIO, obj: object) -> None:
@@ -70,7 +71,7 @@ def read_message(stream: BinaryIO) -> object:
 def warm_up(model: Any, fit_frame: Any) -> None:
     """One small fit from a pose, before the first job: it loads the compiled kernels (from
     numba's cache, or compiling them on a fresh install: about 5 s) while nobody waits."""
-    theta = np.zeros(21)
+    theta = np.zeros(N_PARAMETERS)
     theta[:3] = (0.0, -60.0, -500.0)
     joints = model.forward_batch(theta[None])[0]
     points = np.repeat(joints, 3, axis=0) + np.random.default_rng(0).normal(size=(60, 3))

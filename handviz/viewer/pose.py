@@ -23,6 +23,7 @@ from handviz.model.parameters import (
     prepare_theta,
     theta_to_mapping,
 )
+from handviz.model.presets import PRESETS, preset_theta
 from handviz.viewer.state import PoseStore
 
 #: Working range of the wrist position sliders (mm); the number boxes take any value.
@@ -39,70 +40,6 @@ GROUP_TITLES = {
     "ring": "Ring (R)",
     "little": "Little (L)",
 }
-
-#: Named finger poses (degrees). A preset sets the 15 finger parameters (missing ones are 0)
-#: and keeps the wrist. Pinch and OK bring the thumb tip to the index tip (within 15 mm).
-PRESETS: dict[str, dict[str, float]] = {
-    "open hand": {
-        "mcp_z_T": -40,
-        "mcp_z_I": -12,
-        "mcp_z_R": 10,
-        "mcp_z_L": 20,
-    },
-    "fist": {
-        "mcp_x_T": 60,
-        "mcp_z_T": -5,
-        "dip_T": 45,
-        **{f"mcp_x_{f}": 90 for f in COUPLED_FINGERS},
-        **{f"pip_{f}": 110 for f in COUPLED_FINGERS},
-    },
-    "pointing": {
-        "mcp_x_T": 60,
-        "mcp_z_T": -5,
-        "dip_T": 45,
-        **{f"mcp_x_{f}": 90 for f in "MRL"},
-        **{f"pip_{f}": 110 for f in "MRL"},
-    },
-    "pinch": {
-        "mcp_x_T": 53,
-        "mcp_z_T": -6,
-        "dip_T": 19,
-        "mcp_x_I": 61,
-        "mcp_z_I": -26,
-        "pip_I": 55,
-        "mcp_x_M": 30,
-        "pip_M": 40,
-        "mcp_x_R": 35,
-        "pip_R": 45,
-        "mcp_x_L": 40,
-        "pip_L": 50,
-    },
-    "OK": {
-        "mcp_x_T": 53,
-        "mcp_z_T": -8,
-        "dip_T": 27,
-        "mcp_x_I": 56,
-        "mcp_z_I": -24,
-        "pip_I": 77,
-        "mcp_z_M": 2,
-        "mcp_z_R": 8,
-        "mcp_z_L": 15,
-    },
-}
-
-_FINGER_NAMES = PARAMETER_NAMES[6:]
-
-
-def preset_theta(name: str, current: np.ndarray) -> np.ndarray:
-    """``current`` with its 15 finger parameters replaced by the preset's."""
-    if name not in PRESETS:
-        raise KeyError(f"unknown preset {name!r}; presets are {', '.join(PRESETS)}")
-    theta = np.array(current, dtype=float)
-    theta[6:] = 0.0
-    for k, v in PRESETS[name].items():
-        theta[INDEX[k]] = v
-    return theta
-
 
 def pose_document(theta: np.ndarray) -> dict:
     """The pose as the body of ``POST /fk``; also the pose file the viewer saves and loads."""

@@ -19,7 +19,7 @@ from scipy.spatial.transform import Rotation
 from handviz.model import HandModel
 from handviz.model.geometry import FINGER_JOINTS, JOINT_NAMES, SEGMENT_NAMES
 from handviz.model.mesh import part_colour
-from handviz.model.parameters import FINGERS
+from handviz.model.parameters import FINGERS, N_PARAMETERS
 
 GHOST_COLOUR = (70, 90, 140)
 #: Rotation from the camera frame (x right, y down, z forward) to the world frame: 180 deg about x.
@@ -215,8 +215,8 @@ class SceneDrawing:
             for name in JOINT_NAMES
         ]
         self.labels_visible = False
-        self.frames = model.forward(np.zeros(21)).frame_array
-        self.joints = model.forward(np.zeros(21)).joint_array
+        self.frames = model.forward(np.zeros(N_PARAMETERS)).frame_array
+        self.joints = model.forward(np.zeros(N_PARAMETERS)).joint_array
         self.set_camera_home(np.zeros(3))
 
     # -- camera and sensor ----------------------------------------------------------------

@@ -21,6 +21,7 @@ import viser
 from handviz.model import HandModel
 from handviz.model.geometry import FINGER_JOINTS, FINGER_SEGMENTS, SEGMENT_NAMES
 from handviz.model.kinematics import Factor, rot_x, rot_y, rot_z
+from handviz.model.parameters import N_PARAMETERS
 from handviz.viewer.scene import HandDrawing, camera_view_of, wxyz_from_matrices
 
 FINGER_TITLES = {"T": "thumb", "I": "index", "M": "middle", "R": "ring", "L": "little"}
@@ -226,7 +227,7 @@ class TeachingPanel:
         self.rest_hand = HandDrawing(
             scene, "/teaching/rest_hand", model, colour=(200, 200, 200), opacity=0.25
         )
-        self.rest_hand.update(model.forward(np.zeros(21)).frame_array)
+        self.rest_hand.update(model.forward(np.zeros(N_PARAMETERS)).frame_array)
         self._build_segment_nodes()
         self.refresh()
 

@@ -8,9 +8,9 @@ import pytest
 from handviz.fitting.energies import Collision, DataToModel, Energy, ModelToData, Temporal
 from handviz.fitting.energies.robust import huber
 from handviz.fitting.frame import model_data
-from handviz.fitting.kinematics import PoseBatch
 from handviz.fitting.observation import ImageEvidence
 from handviz.fitting.results import FitError
+from handviz.model.jacobians import PoseBatch
 from tests.fitting.synthetic import KINECT, frame
 
 BASE = np.zeros(21)

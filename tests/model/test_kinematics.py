@@ -1,3 +1,5 @@
+from functools import reduce
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -66,7 +68,7 @@ def test_frames_are_the_product_of_the_factors(model):
     frames = model.frames_batch(thetas)
     for i, theta in enumerate(thetas):
         for s, segment in enumerate(model.segment_names):
-            product = K.chain_product(model.chain(segment, theta))
+            product = reduce(np.matmul, [f.matrix for f in model.chain(segment, theta)])
             np.testing.assert_allclose(frames[i, s], product, atol=1e-9)
 
 

@@ -7,6 +7,7 @@ from hypothesis import strategies as st
 
 from handviz import PARAMETERS
 from handviz.model import parameters as P
+from handviz.model.parameters import INDEX, PARAMETER_NAMES, ParameterError
 
 SPEC_TABLE = [
     ("x", "mm", None, None), ("y", "mm", None, None), ("z", "mm", None, None),
@@ -92,3 +93,25 @@ def test_batch_error_names_the_pose_row():
         P.prepare_thetas(thetas)
     with pytest.raises(ValueError, match=r"\(N, 21\)"):
         P.prepare_thetas(np.zeros((5, 20)))
+
+
+def test_the_finger_table_and_the_parameter_table_agree():
+    from handviz.model.fingers import FINGER_TABLE, JOINT_NAMES, SEGMENT_NAMES
+
+    assert PARAMETER_NAMES[6:] == tuple(p for f in FINGER_TABLE for p in f.parameters)
+    assert [p.group for p in PARAMETERS[6:]] == [f.title for f in FINGER_TABLE for _ in range(3)]
+    assert len(SEGMENT_NAMES) == 15 and len(JOINT_NAMES) == 20
+    assert [f.flexion for f in FINGER_TABLE] == ["dip_T", "pip_I", "pip_M", "pip_R", "pip_L"]
+
+
+def test_a_preset_name_is_a_pose_wherever_a_pose_is_taken(model):
+    from handviz.model.presets import PRESETS, preset_theta
+
+    fist = model.forward("fist")
+    np.testing.assert_array_equal(fist.theta, preset_theta("fist"))
+    assert fist.theta[:6].tolist() == [0.0] * 6  # a pose of its own: the wrist at the origin
+    assert fist.theta[INDEX["pip_I"]] == PRESETS["fist"]["pip_I"]
+    # case and separators do not matter
+    np.testing.assert_array_equal(model.forward("Open_Hand").theta, preset_theta("open hand"))
+    with pytest.raises(ParameterError, match="unknown preset 'claw'.*fist"):
+        model.forward("claw")

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from handviz.model.parameters import INDEX, LOWER, UPPER, ParameterError
-from handviz.viewer.pose import PRESETS, parse_pose_document, pose_document, pose_text, preset_theta
+from handviz.model.presets import PRESETS, preset_theta
+from handviz.viewer.pose import parse_pose_document, pose_document, pose_text
 
 
 @pytest.mark.parametrize("name", list(PRESETS))

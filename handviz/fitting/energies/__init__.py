@@ -1,7 +1,7 @@
 """The energy terms of fitting, one module each, and their sum.
 
 Each term has ``evaluate(batch, jacobian) -> Rows`` for a
-:class:`~handviz.fitting.kinematics.PoseBatch` of M poses: residuals (M, R) and, if asked, their
+:class:`~handviz.model.jacobians.PoseBatch` of M poses: residuals (M, R) and, if asked, their
 linearisation (moment rows against the segments' Jacobian tables, or direct Jacobian rows). A
 term's weight and robust loss are folded into its residuals, so the energy of a pose is the sum
 of the squares of all of them (htrack's tracker/Energy pattern: one term a file, one sum).
@@ -15,7 +15,9 @@ from handviz.fitting.energies.collision import Collision
 from handviz.fitting.energies.data_to_model import DataToModel
 from handviz.fitting.energies.model_to_data import ModelToData
 from handviz.fitting.energies.temporal import Temporal
-from handviz.fitting.kinematics import ModelData, PoseBatch, Rows
+from handviz.fitting.rows import Rows
+from handviz.model.jacobians import ModelData, PoseBatch
+from handviz.model.parameters import N_PARAMETERS
 
 __all__ = ["Collision", "DataToModel", "Energy", "ModelToData", "Temporal"]
 
@@ -45,8 +47,8 @@ class Energy:
         """Residuals (M, R), J^T J (M, 21, 21) and J^T r (M, 21): what Gauss-Newton needs."""
         batch, rows = self._rows(np.atleast_2d(thetas), True)
         r = np.concatenate([p.r for p in rows], axis=1)
-        hess = np.zeros((batch.size, 21, 21))
-        grad = np.zeros((batch.size, 21))
+        hess = np.zeros((batch.size, N_PARAMETERS, N_PARAMETERS))
+        grad = np.zeros((batch.size, N_PARAMETERS))
         for p in rows:
             p.add_normal_equations(batch.tables, hess, grad)
         return r, hess, grad

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from handviz.fitting.kinematics import ModelData, PoseBatch, Rows, jacobian_rows
+from handviz.fitting.rows import Rows
+from handviz.model.jacobians import ModelData, PoseBatch, jacobian_rows
+from handviz.model.parameters import N_PARAMETERS
 
 _NEIGHBOURS = (("T", "I"), ("I", "M"), ("M", "R"), ("R", "L"))
 
@@ -68,7 +70,7 @@ class Collision:
         if not jacobian:
             return Rows(r)
         if not r.any():  # the usual case: no overlap, a zero Jacobian
-            return Rows(r, direct=np.zeros((1, 1, 21)))
+            return Rows(r, direct=np.zeros((1, 1, N_PARAMETERS)))
         n = gap / np.maximum(dist, 1e-9)[..., None]
         active = (overlap > 0)[..., None]
         n = np.where(active, n, 0.0)

@@ -14,7 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 from handviz.fitting.energies.robust import huber
-from handviz.fitting.kinematics import PoseBatch, Rows, moments
+from handviz.fitting.rows import Rows
+from handviz.model.jacobians import PoseBatch, moments
 
 
 def nearest_distance(batch: PoseBatch, points: np.ndarray) -> np.ndarray:

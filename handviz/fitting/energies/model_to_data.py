@@ -20,8 +20,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from handviz.fitting.kinematics import ModelData, PoseBatch, Rows
 from handviz.fitting.observation import ImageEvidence
+from handviz.fitting.rows import Rows
+from handviz.model.jacobians import ModelData, PoseBatch
 
 #: spacing of the surface samples (mm)
 _SPACING = 11.0

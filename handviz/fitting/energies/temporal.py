@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from handviz.fitting.kinematics import PoseBatch, Rows
+from handviz.fitting.rows import Rows
+from handviz.model.jacobians import PoseBatch
+from handviz.model.parameters import N_PARAMETERS
 
 
 class Temporal:
@@ -28,7 +30,8 @@ class Temporal:
             weights.append(velocity_weight)
         self.targets = np.stack(targets)  # (T, 21)
         self.roots = np.sqrt(np.array(weights))[:, None]  # (T, 1)
-        self._rows = (np.eye(21)[None] * self.roots[:, :, None]).reshape(-1, 21)
+        eye = np.eye(N_PARAMETERS)[None]
+        self._rows = (eye * self.roots[:, :, None]).reshape(-1, N_PARAMETERS)
 
     def evaluate(self, batch: PoseBatch, jacobian: bool) -> Rows:
         r = ((batch.thetas[:, None, :] - self.targets[None]) * self.roots).reshape(batch.size, -1)

@@ -14,9 +14,10 @@ import numpy as np
 
 from handviz.fitting.solvers.least_squares import gauss_newton
 from handviz.fitting.solvers.swarm import particle_swarm
+from handviz.model.parameters import N_PARAMETERS, ORIENTATION
 
 #: the global (wrist) parameters; the rigid first stage moves only these
-RIGID = np.arange(21) < 6
+RIGID = np.arange(N_PARAMETERS) < ORIENTATION.stop
 
 
 def select_diverse(

@@ -1,12 +1,13 @@
-"""Batched kinematics for fitting: segment frames, posed primitives and analytic Jacobians.
+"""Kinematics with derivatives, batched: segment frames, posed primitives, analytic Jacobians.
 
 Every pose parameter moves a segment rigidly: a translation (x, y, z) or a rotation about a world
 axis ``a`` through a world pivot ``o`` (the wrist, or a finger's MCP, PIP or DIP joint). A point
 ``p`` carried by the segment then moves with velocity ``a x p + c``, where ``c = o x a`` (for a
 translation ``a = 0`` and ``c`` is the unit vector). The six numbers ``(a, c)`` of each parameter
-(a Pluecker line) are the segment's Jacobian table, (6, 21); the row of any residual whose
+(a Pluecker line) are the segment's Jacobian table, (6, 21); the derivative of any quantity whose
 derivative with respect to the point is the direction ``n`` is then ``[p x n, n] @ table``, one
-small product per point, whatever the depth of the chain.
+small product per point, whatever the depth of the chain. Fitting (its energies) and inverse
+kinematics (:mod:`handviz.model.ik`) both use these tables.
 
 The DIP coupling (dip = 2/3 pip) makes ``pip_F`` turn the distal phalanx about two pivots, so
 its column on a distal segment is the sum of both rotations.
@@ -14,39 +15,49 @@ its column on a distal segment is the sum of both rotations.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from handviz.model import HandModel
-from handviz.model.geometry import SEGMENT_NAMES
-from handviz.model.kinematics import chain_constants, segment_frames
-from handviz.model.parameters import DIP_PER_PIP, FINGERS, INDEX
+from handviz.model.fingers import FINGER_TABLE, SEGMENT_NAMES
+from handviz.model.hand import HandModel
+from handviz.model.kinematics import chain_constants, joints_from_frames, segment_frames
+from handviz.model.parameters import DIP_PER_PIP, INDEX, N_PARAMETERS
 from handviz.model.sdf import PrimitiveSet
 
 DEG = np.pi / 180.0
 _SEG = {name: i for i, name in enumerate(SEGMENT_NAMES)}
 _YAW, _PITCH, _ROLL = INDEX["yaw"], INDEX["pitch"], INDEX["roll"]
 #: (finger index, segment indices proximal..distal) for T, I, M, R, L
-_FINGER_SEGMENTS = [
-    [_SEG[name] for name in SEGMENT_NAMES if name.startswith(f"{f}_")] for f in FINGERS
-]
+_FINGER_SEGMENTS = [[_SEG[name] for name in f.segment_names] for f in FINGER_TABLE]
 
 
 class ModelData:
-    """What fitting needs to know about one hand model, computed once per model (and scale)."""
+    """What the tables need to know about one hand model, computed once per model: use
+    :func:`model_data`."""
 
     def __init__(self, model: HandModel):
         self.model = model
         self.scale = float(model.geometry.scale)
         self.k = chain_constants(model.geometry)
         self.primitives = PrimitiveSet.from_primitives(model.primitives())
-        rest = model.rest_joints()
-        self.mcp = np.array([rest[f"{f}_mcp"] for f in FINGERS])  # (5, 3)
-        self.second = np.array([rest[f"{f}_{'dip' if f == 'T' else 'pip'}"] for f in FINGERS])
-        self.dip = np.array([rest[f"{f}_dip"] for f in FINGERS[1:]])  # (4, 3)
-        #: what the energy terms derive from the model once (surface samples, collision pairs)
+        self.mcp, self.second, self.dip = self.k.j, self.k.m, self.k.q  # (5, 3), (5, 3), (4, 3)
+        #: what users of the tables derive from the model once (fitting's surface samples and
+        #: collision pairs)
         self.cache: dict = {}
+
+
+_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def model_data(model: HandModel) -> ModelData:
+    """The tables' view of a model, computed once per model object."""
+    data = _CACHE.get(model)
+    if data is None:
+        data = ModelData(model)
+        _CACHE[model] = data
+    return data
 
 
 @dataclass
@@ -54,7 +65,7 @@ class PoseBatch:
     """Kinematics of M poses: frames, posed primitives and (on demand) the Jacobian tables."""
 
     data: ModelData
-    thetas: np.ndarray  # (M, 21)
+    thetas: np.ndarray  # (M, N_PARAMETERS)
     frames: np.ndarray  # (M, 15, 4, 4)
     transforms: np.ndarray  # (M, K, 4, 4) posed primitive frames
     _tables: np.ndarray | None = field(default=None, repr=False)
@@ -78,9 +89,7 @@ class PoseBatch:
 
     def joints(self) -> np.ndarray:
         """(M, 20, 3) joint positions."""
-        f = self.frames[:, self.data.k.joint_segment]
-        rest = self.data.k.rest_joints
-        return (f[..., :3, :3] @ rest[..., None])[..., 0] + f[..., :3, 3]
+        return joints_from_frames(self.frames, self.data.k)
 
 
 # Which segment each finger's parameters move, as index arrays for one scatter per kind.
@@ -89,9 +98,9 @@ _SECOND = np.array([segs[1] for segs in _FINGER_SEGMENTS])  # (5,) middle, or th
 _DISTAL = np.array([segs[2] for segs in _FINGER_SEGMENTS[1:]])  # (4,) of I, M, R, L
 _MCP_SEG = np.array([s for segs in _FINGER_SEGMENTS for s in segs])
 _MCP_FINGER = np.array([fi for fi, segs in enumerate(_FINGER_SEGMENTS) for _ in segs])
-_MCP_X_COL = np.array([INDEX[f"mcp_x_{FINGERS[fi]}"] for fi in _MCP_FINGER])
-_MCP_Z_COL = np.array([INDEX[f"mcp_z_{FINGERS[fi]}"] for fi in _MCP_FINGER])
-_THIRD_COL = np.array([INDEX[f"dip_{f}" if f == "T" else f"pip_{f}"] for f in FINGERS])
+_MCP_X_COL = np.array([INDEX[FINGER_TABLE[fi].mcp_x] for fi in _MCP_FINGER])
+_MCP_Z_COL = np.array([INDEX[FINGER_TABLE[fi].mcp_z] for fi in _MCP_FINGER])
+_THIRD_COL = np.array([INDEX[f.flexion] for f in FINGER_TABLE])
 
 
 def jacobian_tables(thetas: np.ndarray, frames: np.ndarray, data: ModelData) -> np.ndarray:
@@ -123,7 +132,8 @@ def jacobian_tables(thetas: np.ndarray, frames: np.ndarray, data: ModelData) -> 
     lines[..., :3] = axes
     lines[..., 3:] = cross(pivots, axes)
     lines *= DEG
-    out = np.zeros((m, 15, 21, 6))  # parameter-major while filling, one scatter per kind
+    # parameter-major while filling, one scatter per kind
+    out = np.zeros((m, len(SEGMENT_NAMES), N_PARAMETERS, 6))
     out[:, :, :3, 3:] = np.eye(3)  # translations move every segment alike
     out[:, :, _YAW] = lines[:, None, 0]
     out[:, :, _PITCH] = lines[:, None, 1]
@@ -173,47 +183,3 @@ def rows_from_moments(tables: np.ndarray, segments: np.ndarray, q: np.ndarray) -
     else:
         rows = tables[np.arange(m)[:, None], segments]
     return (q[:, :, None, :] @ rows)[:, :, 0, :]
-
-
-@dataclass
-class Rows:
-    """Residuals of one energy term and their linearisation.
-
-    Either in moment form: row i of the Jacobian is ``q[i] @ tables[segments[i]]`` (points moved
-    rigidly by a segment); or ``direct`` Jacobian rows (M, R, 21).
-    """
-
-    r: np.ndarray  # (M, R)
-    q: np.ndarray | None = None  # (M, R, 6)
-    segments: np.ndarray | None = None  # (R,) or (M, R)
-    direct: np.ndarray | None = None  # (M, R, 21)
-
-    def jacobian(self, tables: np.ndarray) -> np.ndarray:
-        if self.direct is not None:
-            return np.broadcast_to(self.direct, self.r.shape + (21,))
-        return rows_from_moments(tables, self.segments, self.q)
-
-    def add_normal_equations(self, tables: np.ndarray, hess: np.ndarray, grad: np.ndarray):
-        """Add this term's J^T J to ``hess`` (M, 21, 21) and J^T r to ``grad`` (M, 21) without
-        forming J.
-
-        Rows on one segment share its table T, so J^T J = sum_s T_s^T (sum_i q_i q_i^T) T_s:
-        the per-row work is the 6x6 outer product (compiled: :mod:`handviz.fitting.kernels`).
-        """
-        if self.direct is not None:
-            j = np.broadcast_to(self.direct, self.r.shape + (21,))
-            jt = np.swapaxes(j, 1, 2)
-            hess += jt @ j
-            grad += (jt @ self.r[..., None])[..., 0]
-            return
-        from handviz.fitting.kernels import normal_loop
-
-        segments = np.broadcast_to(self.segments, self.r.shape)
-        normal_loop(
-            np.ascontiguousarray(self.q),
-            np.ascontiguousarray(self.r),
-            np.ascontiguousarray(segments),
-            tables,
-            hess,
-            grad,
-        )

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from handviz.fitting.kinematics import ModelData, PoseBatch, jacobian_rows
+from handviz.model.jacobians import ModelData, PoseBatch, jacobian_rows
 from handviz.model.parameters import LOWER, UPPER
 from tests.conftest import random_poses
 
