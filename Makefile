@@ -1,28 +1,38 @@
-# Two entry points (see README): `make serve` and `make test`. Both set up .venv on first use.
+# Two entry points (see README): `make serve` and `make test`. Both set up .venv on first use;
+# each installs only what its target needs (serving: the package alone).
 VENV ?= .venv
 PY := $(VENV)/bin/python
-STAMP := $(VENV)/.installed
+PACKAGE := $(VENV)/.installed-package
+TOOLS := $(VENV)/.installed-tools
 
 .PHONY: serve test lint bench setup
 
-setup: $(STAMP)
+setup: $(TOOLS)
 
-$(STAMP): pyproject.toml
+$(PY):
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test,cluster]'
-	touch $(STAMP)
 
-serve: $(STAMP)
+$(PACKAGE): pyproject.toml | $(PY)
+	$(PY) -m pip install -q -e .
+	touch $@
+
+# the test tools and the cluster extra (the tests run the Dask engine)
+$(TOOLS): pyproject.toml | $(PY)
+	$(PY) -m pip install -q -e '.[test,cluster]'
+	touch $@ $(PACKAGE)
+
+serve: $(PACKAGE)
 	$(VENV)/bin/handviz serve $(ARGS)
 
-lint: $(STAMP)
+lint: $(TOOLS)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/lint-imports
 
-test: $(STAMP) lint
+test: $(TOOLS) lint
 	bash scripts/ensure-chromium.sh
 	$(PY) -m pytest $(PYTEST_ARGS)
 
-bench: $(STAMP)
+bench: $(TOOLS)
 	for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

@@ -41,9 +41,16 @@ from handviz.depth.synthetic import (  # noqa: E402
     render_depth,
     synthesize,
 )
-from handviz.fitting import FitError, FitSettings, Tracker, fit_frame  # noqa: E402
-from handviz.fitting.recording import FINGERTIPS, SegmentedDepth  # noqa: E402
+from handviz.fitting import (  # noqa: E402
+    FitError,
+    FitSettings,
+    SegmentedDepth,  # noqa: E402
+    Tracker,
+    fit_frame,
+)
 from handviz.model.parameters import LOWER, UPPER  # noqa: E402
+from handviz.pipeline import segmented_depth  # noqa: E402
+from handviz.pipeline.recording import TIP_ROWS as FINGERTIPS  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SR305_DIR = REPO.parent / "shared" / "data" / "realsense-sr305-hand"
@@ -140,7 +147,7 @@ def single_frames(model: HandModel, n: int, seed: int) -> None:
         # end to end: handviz.depth's segmentation, then the fit
         try:
             seg = segment_hand(frame)
-            depth = SegmentedDepth.of(seg, KINECT_V1)  # as `handviz fit` passes it
+            depth = segmented_depth(seg, KINECT_V1)  # as `handviz fit` passes it
             result, cpu, wall = timed(fit_frame, seg.points, model, depth=depth)
             errors["segmented"].append(np.linalg.norm(result.joints - truth, axis=1).mean())
             seg_times.append(cpu)

@@ -5,7 +5,7 @@ Goals (issue 6):
 - a 30 fps recording with 20k points a frame streams from the server at 30 frames per second.
 
 How it measures (no timed assertions; figures beside the goals):
-- slider: a protocol-level client in its own process (handviz.viewer.probe: the websocket
+- slider: a protocol-level client in its own process (tests.support.probe: the websocket
   messages of a tab) sends slider updates at the browser's rate (20 a second). "server" is
   from the moment the update message is taken off the websocket to the moment the hand's new
   placements are flushed to the clients; "round trip" is from the client's send to its receipt
@@ -43,9 +43,9 @@ from viser import _messages  # noqa: E402
 from handviz import HandModel  # noqa: E402
 from handviz.viewer.app import ViewerApp  # noqa: E402
 from handviz.viewer.backends import Backends  # noqa: E402
-from handviz.viewer.browser import CHROMIUM, chromium  # noqa: E402
 from handviz.viewer.playback import RecordingFeed  # noqa: E402
-from handviz.viewer.probe import Probe  # noqa: E402
+from tests.support.browser import CHROMIUM, chromium  # noqa: E402
+from tests.support.probe import Probe  # noqa: E402
 
 
 def free_port() -> int:

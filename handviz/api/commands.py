@@ -6,12 +6,10 @@ import argparse
 import os
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "api",
-        help="serve the REST service (forward kinematics over HTTP)",
-        description="Serve the REST service: /fk, /fk/batch, /mesh, /model, /health, "
-        "docs at /docs and a landing page at /.",
+def configure_api(p: argparse.ArgumentParser) -> None:
+    p.description = (
+        "Serve the REST service: /fk, /fk/batch, /mesh, /model, /health, "
+        "docs at /docs and a landing page at /."
     )
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default: 127.0.0.1)")
     p.add_argument("--port", type=int, default=8000, help="port (default: 8000; 0 = a free one)")

@@ -7,6 +7,6 @@ driver (:func:`~handviz.cluster.driver.fit_recordings`) plans chunks with overla
 """
 
 from handviz.cluster.chunks import Chunk, plan_chunks, stitch
-from handviz.cluster.task import ChunkResult, FrameFit, fit_chunk
+from handviz.cluster.task import ChunkResult, fit_chunk
 
-__all__ = ["Chunk", "ChunkResult", "FrameFit", "fit_chunk", "plan_chunks", "stitch"]
+__all__ = ["Chunk", "ChunkResult", "fit_chunk", "plan_chunks", "stitch"]

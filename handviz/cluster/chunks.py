@@ -17,7 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from handviz.cluster.task import ChunkResult, FrameFit
+from handviz.cluster.task import ChunkResult
+from handviz.pipeline import FrameFit
 
 #: two fits of one frame whose joints differ by less than this on average agree (mm)
 AGREE_MM = 5.0

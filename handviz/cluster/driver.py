@@ -15,8 +15,8 @@ from pathlib import Path
 
 from handviz.cluster.chunks import Chunk, needs_repair, plan_chunks, stitch
 from handviz.cluster.task import ChunkResult, count_frames
-from handviz.fitting.recording import FILE_VERSION, summarize, write_fit_file
 from handviz.fitting.settings import FitSettings
+from handviz.pipeline.recording import FILE_VERSION, file_content, write_fit_file
 
 #: times a chunk is submitted again after its worker process died (local engine; Dask retries
 #: by itself, up to distributed.scheduler.allowed-failures)
@@ -104,6 +104,7 @@ def fit_recordings(
     settings: FitSettings | None = None,
     calibrate: bool = False,
     max_frames: int | None = None,
+    sensor: str | None = None,
     chunk_frames: int | None = None,
     overlap: int = 0,
     resume: bool = False,
@@ -116,7 +117,8 @@ def fit_recordings(
     ``on_total(frames)`` once the work is planned, ``on_progress(frames_done)`` as workers
     report, ``on_outcome(outcome)`` as each recording finishes (fitted, skipped or failed).
     """
-    options = {"track": track, "settings": settings or FitSettings(), "calibrate": calibrate}
+    settings = settings or FitSettings()
+    options = {"track": track, "settings": settings, "calibrate": calibrate, "sensor": sensor}
     run = _Run(engine, options, on_outcome)
     run.plan(recordings, outs, max_frames, chunk_frames, overlap, resume)
     if on_total is not None:
@@ -148,7 +150,7 @@ class _Run:
         self.report.outcomes = [Outcome(r, Path(o)) for r, o in zip(recordings, outs, strict=True)]
         for r, outcome in enumerate(self.report.outcomes):
             try:
-                n = count_frames(outcome.recording)
+                n = count_frames(outcome.recording, self.options["sensor"])
             except (ValueError, OSError) as exc:
                 self.finish(outcome, "failed", str(exc))
                 continue
@@ -262,21 +264,16 @@ class _Run:
         outcome, opts = self.report.outcomes[r], self.options
         try:
             frames, replaced = stitch(self.plans[r], self.results[r])
-            entries = [f.entry() for f in frames]
-            fits = [f.fit for f in frames if f.fit is not None]
-            errors = [f.joint_error_mm for f in frames if f.joint_error_mm is not None]
-            summary = summarize(
+            content = file_content(
                 outcome.recording,
-                entries,
-                fits,
-                errors,
+                frames,
                 opts["track"],
                 opts["calibrate"],
                 opts["settings"],
                 self.rec_started,
             )
-            content = {"version": FILE_VERSION, "frames": entries, "summary": summary}
             write_fit_file(outcome.out, content)
+            summary = content["summary"]
         except (ValueError, OSError) as exc:
             self.finish(outcome, "failed", str(exc))
             return

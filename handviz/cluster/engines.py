@@ -156,6 +156,42 @@ class LocalEngine:
         self._queue.close()
 
 
+class InlineEngine:
+    """One worker: the tasks in a thread of this process, one at a time (no process to start,
+    nothing to import again); the driver's loop goes on beside it."""
+
+    name = "local"
+    retryable: tuple = ()
+    workers = 1
+
+    def __init__(self):
+        self._pool = cf.ThreadPoolExecutor(1, thread_name_prefix="handviz-fit")
+        self._queue: queue_module.SimpleQueue = queue_module.SimpleQueue()
+
+    def submit(self, key: str, path: str, start: int, stop: int, options: dict):
+        progress = _Throttled(key, self._queue.put)
+        return self._pool.submit(fit_chunk, path, start, stop, progress=progress, **options)
+
+    def wait(self, handles, timeout: float):
+        done, _ = cf.wait(handles, timeout=timeout, return_when=cf.FIRST_COMPLETED)
+        return done
+
+    def result(self, handle) -> ChunkResult:
+        return handle.result()
+
+    def cancel(self, handle) -> None:
+        handle.cancel()
+
+    def progress(self) -> list[tuple[str, int]]:
+        out = []
+        while not self._queue.empty():
+            out.append(self._queue.get())
+        return out
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
 # -- dask: distributed -------------------------------------------------------------------------
 
 

@@ -1,7 +1,8 @@
 """The one task function every engine runs: fit frames [start, stop) of a recording.
 
 The first frame of the range is searched globally (the tracker has no previous pose), the rest
-are tracked. The per-frame results are :class:`FrameFit` (a :class:`FitResult` or the error of a
+are tracked (:func:`handviz.pipeline.fit_frames`). The per-frame results are
+:class:`~handviz.pipeline.FrameFit` (a fit, or the error of a
 frame without a hand), collected in a :class:`ChunkResult`; the driver stitches them.
 """
 
@@ -16,34 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from handviz.fitting.recording import FINGERTIPS, fit_depth_frame, ground_truth
-from handviz.fitting.results import FitError, FitResult
-from handviz.fitting.settings import FitSettings
-from handviz.fitting.tracker import Tracker
+from handviz.fitting import FitSettings, Tracker
 from handviz.model import HandModel
-
-
-@dataclass(frozen=True)
-class FrameFit:
-    """One frame's outcome: ``fit`` or ``error`` (no hand); joint errors where truth is known."""
-
-    index: int
-    fit: FitResult | None = None
-    error: str | None = None
-    joint_error_mm: np.ndarray | None = None  # (20,) against the recording's ground truth
-
-    def entry(self) -> dict:
-        """The frame's object in the fit file, as :func:`fit_recording` writes it."""
-        if self.fit is None:
-            return {"index": self.index, "error": self.error, "converged": False}
-        out = self.fit.to_json(self.index)
-        if self.joint_error_mm is not None:
-            err = self.joint_error_mm
-            out["joint_error_mm"] = {
-                "mean": round(float(err.mean()), 3),
-                "fingertips": round(float(err[FINGERTIPS].mean()), 3),
-            }
-        return out
+from handviz.pipeline import FrameFit, fit_frames
 
 
 @dataclass(frozen=True)
@@ -68,14 +44,15 @@ class ChunkResult:
     worker: str = ""
 
 
-def open_frames(path: str | Path):
-    """The recording at ``path`` (RecordingError names the file if it cannot be read)."""
+def open_frames(path: str | Path, sensor: str | None = None):
+    """The recording at ``path`` (RecordingError names the file if it cannot be read);
+    ``sensor`` names the camera of an image folder without ``intrinsics.json``."""
     from handviz.depth.recordings import open_recording
 
-    return open_recording(path)
+    return open_recording(path, sensor=sensor)
 
 
-def open_chunk(path: str | Path, start: int, stop: int):
+def open_chunk(path: str | Path, start: int, stop: int, sensor: str | None = None):
     """The recording at ``path`` with frames ``start <= i < stop`` readable (others raise
     IndexError), for a task that fits only those.
 
@@ -89,10 +66,10 @@ def open_chunk(path: str | Path, start: int, stop: int):
         from handviz.depth.recordings import read_native
 
         return read_native(path, range(start, stop))
-    return open_frames(path)
+    return open_frames(path, sensor)
 
 
-def count_frames(path: str | Path) -> int:
+def count_frames(path: str | Path, sensor: str | None = None) -> int:
     """How many frames the recording at ``path`` has, for planning its chunks.
 
     A native ``.npz`` is not opened whole: that decompresses and checks every depth image
@@ -109,7 +86,7 @@ def count_frames(path: str | Path) -> int:
                 return len(timestamps)
         except Exception:  # noqa: BLE001 - the full reader says what is wrong
             pass
-    return len(open_frames(path))
+    return len(open_frames(path, sensor))
 
 
 def fit_chunk(
@@ -120,6 +97,7 @@ def fit_chunk(
     track: bool = True,
     settings: FitSettings | None = None,
     calibrate: bool = False,
+    sensor: str | None = None,
     progress: Callable[[int], None] | None = None,
     initial: np.ndarray | None = None,
 ) -> ChunkResult:
@@ -127,35 +105,19 @@ def fit_chunk(
 
     ``initial``: the pose of frame ``start - 1`` to track on from (no global fit first).
     """
-    from handviz.depth.segmentation import SegmentationError
-
     if not 0 <= start < stop:
         raise ValueError(f"chunk [{start}, {stop}) of {path} is empty or negative")
     started_at, started = time.time(), time.perf_counter()
     cpu_started, thread_started = time.process_time(), time.thread_time()
     settings = settings or FitSettings()
     model = HandModel()
-    recording = open_chunk(path, start, stop)
+    recording = open_chunk(path, start, stop, sensor)
     if stop > len(recording):
         raise ValueError(f"{path}: chunk [{start}, {stop}) beyond its {len(recording)} frames")
     tracker = None
     if track:  # with ``initial``, as if it had fitted frame start - 1
         tracker = Tracker(model, settings, calibrate=calibrate, initial_theta=initial)
-    frames: list[FrameFit] = []
-    for index in range(start, stop):
-        frame = recording[index]
-        try:
-            result = fit_depth_frame(frame, model, tracker, settings)
-        except (FitError, SegmentationError) as exc:  # no hand in this frame
-            frames.append(FrameFit(index, error=str(exc)))
-        else:
-            truth = ground_truth(recording, frame, index)
-            err = None
-            if truth is not None:
-                err = np.linalg.norm(result.joints - model.forward_batch(truth[None])[0], axis=1)
-            frames.append(FrameFit(index, fit=result, joint_error_mm=err))
-        if progress is not None:
-            progress(index - start + 1)
+    frames = fit_frames(recording, range(start, stop), model, tracker, settings, progress)
     wall, cpu = time.perf_counter() - started, time.process_time() - cpu_started
     thread_cpu = time.thread_time() - thread_started
     worker = f"{socket.gethostname()}:{os.getpid()}"

@@ -9,14 +9,12 @@ from pathlib import Path
 import numpy as np
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def configure_synth(p: argparse.ArgumentParser) -> None:
     from handviz.depth.synthetic import DEFAULT_MOTION, MOTIONS
 
-    p = sub.add_parser(
-        "synth",
-        help="write a synthetic Kinect recording of a scripted motion (with ground truth)",
-        description="Render a scripted motion of the model as Kinect v1 depth frames and write "
-        "a native recording (.npz) with the ground-truth poses.",
+    p.description = (
+        "Render a scripted motion of the model as Kinect v1 depth frames and write a native "
+        "recording (.npz) with the ground-truth poses."
     )
     p.add_argument("--motion", choices=sorted(MOTIONS), default=DEFAULT_MOTION)
     p.add_argument("--frames", type=_positive_int, default=90, help="number of frames (90)")
@@ -29,12 +27,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="output file, .npz")
     p.set_defaults(func=run_synth)
 
-    p = sub.add_parser(
-        "record",
-        help="record frames from a source (sensor, recording, synthetic) to a .npz file",
-        description="Record from SOURCE: kinect, realsense, k4a, synthetic[:MOTION], or a "
-        "recording (.npz, a PNG folder, NYU frames, .ply/.pcd). Stops after --frames or "
-        "--seconds, at the end of a recording, or on Ctrl-C; what was recorded is saved.",
+
+def configure_record(p: argparse.ArgumentParser) -> None:
+    p.description = (
+        "Record from SOURCE: kinect, realsense, k4a, synthetic[:MOTION], or a recording (.npz, "
+        "a PNG folder, NYU frames, .ply/.pcd). Stops after --frames or --seconds, at the end "
+        "of a recording, or on Ctrl-C; what was recorded is saved."
     )
     p.add_argument("source", help="kinect | realsense | k4a | synthetic[:MOTION] | PATH")
     p.add_argument("--out", type=Path, required=True, help="output file, .npz")
@@ -130,13 +128,13 @@ def _size(path: Path) -> str:
 
 def run_record(args) -> int:
     from handviz.depth.recordings import save_recording
-    from handviz.depth.sources import LIVE_SOURCES, SourceError, open_source
+    from handviz.depth.sources import SENSOR_SOURCES, SourceError, open_source
 
     if args.out.suffix != ".npz":
         raise ValueError(f"{args.out}: the output must be a .npz file")
     name = args.source.lower()
     opts: dict = {}
-    if name in LIVE_SOURCES:
+    if name in SENSOR_SOURCES:
         pass
     elif name == "synthetic" or name.startswith("synthetic:"):
         opts.update(realtime=args.realtime, loop=False)

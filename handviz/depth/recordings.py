@@ -18,9 +18,7 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
-import uuid
 import zipfile
 import zlib
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -31,6 +29,7 @@ import numpy as np
 
 from handviz.depth.camera import KINECT_V1, SR305, Intrinsics, project, world_to_camera
 from handviz.depth.frames import DepthFrame
+from handviz.files import write_atomic
 from handviz.model.parameters import N_PARAMETERS, ParameterError, prepare_thetas
 
 
@@ -257,18 +256,7 @@ def save_recording(
         arrays["theta"] = th
     if meta:
         arrays["meta"] = np.array(json.dumps(dict(meta)))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # a new temp file beside the target (same file system, so the rename is atomic; created
-    # with open(), so it gets the usual permissions)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        with open(tmp, "xb") as fh:
-            np.savez_compressed(fh, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
+    return write_atomic(path, lambda fh: np.savez_compressed(fh, **arrays))
 
 
 def _read_depth_frames(path: Path, frames: range):
@@ -297,6 +285,13 @@ def _read_depth_frames(path: Path, frames: range):
     return shape, dtype, np.frombuffer(raw, dtype=dtype).reshape(len(frames), h, w)
 
 
+def _unreadable(path: Path, reason: str) -> RecordingError:
+    return RecordingError(
+        f"{path}: not a valid recording: not a readable .npz archive of "
+        f"{', '.join(NATIVE_KEYS)} ({reason})"
+    )
+
+
 def read_native(path: str | Path, frames: range | None = None) -> Recording:
     """Read a native ``.npz`` recording, checking every key, shape and dtype.
 
@@ -306,6 +301,9 @@ def read_native(path: str | Path, frames: range | None = None) -> Recording:
     and dropped; those after are not read at all. Other frames then raise IndexError.
     """
     path = Path(path)
+    if path.is_file() and not zipfile.is_zipfile(path):
+        # np.load would try it as a pickle and say so; a recording is never one
+        raise _unreadable(path, "the file is not a zip archive")
     try:
         with np.load(path, allow_pickle=False) as npz:
             keys = set(npz.files)
@@ -333,9 +331,11 @@ def read_native(path: str | Path, frames: range | None = None) -> Recording:
         raise RecordingError(f"{path}: no such file") from None
     except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError) as exc:
         # truncated or corrupt zip, a member that does not decompress, or an object array
-        raise RecordingError(
-            f"{path}: not a readable .npz recording (corrupt or truncated?): {exc}"
-        ) from None
+        if "allow_pickle" in str(exc):
+            raise _unreadable(
+                path, "it holds Python objects, which a recording never does"
+            ) from None
+        raise _unreadable(path, f"corrupt or truncated? {exc}") from None
     theta = arrays.get("theta")
     _check_native(str(path), shape, dtype, arrays["intrinsics"], arrays["timestamps"], theta)
     meta = {}

@@ -501,13 +501,16 @@ class K4ASource(_LiveSource):
         super().close()
 
 
-LIVE_SOURCES = {
+#: The live sensors' sources by name (aliases included).
+SENSOR_SOURCES = {
     "kinect": FreenectSource,
     "freenect": FreenectSource,
     "realsense": RealSenseSource,
     "k4a": K4ASource,
     "azure": K4ASource,
 }
+#: What a user picks as a live stream: the synthetic Kinect, or one name for each sensor.
+LIVE_SOURCE_NAMES = ("synthetic", "kinect", "realsense", "k4a")
 _RECORDING_OPTIONS = {
     "intrinsics",
     "depth_unit_mm",
@@ -532,13 +535,13 @@ def open_source(name_or_path: str | Path, **opts) -> FrameSource:
         if ":" in text:
             opts.setdefault("motion", text.split(":", 1)[1])
         return SyntheticSource(**opts)
-    if key in LIVE_SOURCES:
-        return LIVE_SOURCES[key](**opts)
+    if key in SENSOR_SOURCES:
+        return SENSOR_SOURCES[key](**opts)
     path = Path(text)
     if not path.exists():
         raise SourceError(
             f"unknown source {text!r}: not a file or folder, nor one of synthetic[:MOTION], "
-            f"{', '.join(LIVE_SOURCES)}"
+            f"{', '.join(SENSOR_SOURCES)}"
         )
     unknown = set(opts) - _RECORDING_OPTIONS - _PLAYBACK_OPTIONS
     if unknown:

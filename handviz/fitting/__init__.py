@@ -5,7 +5,7 @@ from handviz.fitting import fit_frame, Tracker, FitResult, FitSettings
 
 from handviz.fitting.calibration import calibrate_scale
 from handviz.fitting.frame import fit_frame
-from handviz.fitting.recording import fit_recording, write_fit_file
+from handviz.fitting.observation import SegmentedDepth
 from handviz.fitting.results import FitError, FitResult
 from handviz.fitting.settings import FitSettings
 from handviz.fitting.tracker import Tracker
@@ -14,9 +14,8 @@ __all__ = [
     "FitError",
     "FitResult",
     "FitSettings",
+    "SegmentedDepth",
     "Tracker",
     "calibrate_scale",
     "fit_frame",
-    "fit_recording",
-    "write_fit_file",
 ]

@@ -138,6 +138,21 @@ def _nearest(mask: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class SegmentedDepth:
+    """The segmented depth image the model-to-data term reads: depth (camera Z, mm), the hand's
+    mask, intrinsics (``fx fy cx cy`` attributes or 4 numbers); optionally the forearm's direction
+    the segmentation found (``arm_axis``, world, towards the fingers), which a fit from no pose
+    starts from, and the whole frame's depth (``scene``), which tells free space from a surface
+    the segmentation left out."""
+
+    depth: np.ndarray
+    mask: np.ndarray
+    intrinsics: object
+    arm_axis: np.ndarray | None = None
+    scene: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
 class Observation:
     """One frame for the energies: all points, the subset data-to-model uses, the image."""
 

@@ -9,14 +9,14 @@ from pathlib import Path
 from handviz.model.parameters import PARAMETERS, theta_to_mapping
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("model", help="print the parameters, joints and primitives of the model")
+def configure_model(p: argparse.ArgumentParser) -> None:
     p.add_argument("--geometry", type=Path, help="a geometry JSON file (default: built-in hand)")
     p.add_argument("--json", action="store_true", help="print as JSON")
     p.add_argument("--save-geometry", type=Path, metavar="FILE", help="write the geometry JSON")
     p.set_defaults(func=run_model)
 
-    p = sub.add_parser("mesh", help="write the posed model as GLB, OBJ or PLY")
+
+def configure_mesh(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pose", type=Path, help='a pose JSON file ({"theta": {...}} or 21 numbers)')
     p.add_argument("--geometry", type=Path, help="a geometry JSON file")
     p.add_argument("--clamp", action="store_true", help="clamp out-of-range values")

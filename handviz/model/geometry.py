@@ -19,6 +19,7 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from handviz.files import write_atomic
 from handviz.model.fingers import (  # noqa: F401 (names re-exported)
     FINGER_JOINTS,
     FINGER_SEGMENTS,
@@ -110,11 +111,8 @@ class HandGeometry(BaseModel):
         return self.model_dump_json(indent=2)
 
     def save(self, path: str | Path) -> None:
-        """Write atomically: a temporary file beside the target, then a rename."""
-        path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(self.to_json() + "\n")
-        tmp.replace(path)
+        """Write atomically (:func:`handviz.files.write_atomic`)."""
+        write_atomic(path, self.to_json() + "\n")
 
     @classmethod
     def load(cls, path: str | Path) -> HandGeometry:

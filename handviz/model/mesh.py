@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from handviz.files import write_atomic
 from handviz.model.geometry import SEGMENT_NAMES, Primitive
 
 # media types: GLB and OBJ are registered with IANA; PLY has none, so it travels as bytes
@@ -63,8 +64,4 @@ def export_mesh(mesh: trimesh.Trimesh, file_type: str) -> bytes:
 def save_mesh(mesh: trimesh.Trimesh, path: str | Path) -> Path:
     """Write the mesh to ``path`` (format from the suffix) atomically."""
     path = Path(path)
-    data = export_mesh(mesh, path.suffix.lstrip("."))
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    tmp.replace(path)
-    return path
+    return write_atomic(path, export_mesh(mesh, path.suffix.lstrip(".")))

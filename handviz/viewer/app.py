@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import viser
 
+from handviz.depth.sources import LIVE_SOURCE_NAMES
 from handviz.model import HandModel
 from handviz.model.geometry import JOINT_NAMES
 from handviz.model.parameters import N_PARAMETERS
@@ -34,7 +35,6 @@ from handviz.viewer.fitting import (
 )
 from handviz.viewer.playback import (
     DEFAULT_MAX_POINTS,
-    LIVE_SOURCES,
     LiveFeed,
     PlaybackPanel,
     Player,
@@ -231,11 +231,11 @@ class ViewerApp:
     # -- sources --------------------------------------------------------------------------
     def source_choices(self) -> list[str]:
         names = [p.name for p in demo_recordings(self.demo_dir)]
-        return names + (list(LIVE_SOURCES) if self.backends.open_source else [])
+        return names + (list(LIVE_SOURCE_NAMES) if self.backends.open_source else [])
 
     def open(self, choice: str) -> bool:
         """Open a demo recording (by file name), a live source by name, or a recording path."""
-        if choice in LIVE_SOURCES:
+        if choice in LIVE_SOURCE_NAMES:
             return self.open_source(choice)
         path = Path(choice)
         if not path.exists() and (self.demo_dir / choice).exists():

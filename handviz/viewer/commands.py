@@ -7,19 +7,17 @@ import signal
 import threading
 from pathlib import Path
 
-from handviz.viewer.playback import LIVE_SOURCES
+from handviz.depth.sources import LIVE_SOURCE_NAMES
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "serve",
-        help="start the web viewer (and the REST service beside it)",
-        description="Start the viser viewer and pose editor and, beside it, the REST service. "
-        "With no source it plays the bundled demo recording.",
+def configure_serve(p: argparse.ArgumentParser) -> None:
+    p.description = (
+        "Start the viser viewer and pose editor and, beside it, the REST service. "
+        "With no source it plays the bundled demo recording."
     )
     src = p.add_mutually_exclusive_group()
     src.add_argument("--recording", type=Path, metavar="PATH", help="a recording to play")
-    src.add_argument("--source", choices=LIVE_SOURCES, help="a live source instead")
+    src.add_argument("--source", choices=LIVE_SOURCE_NAMES, help="a live source instead")
     src.add_argument("--no-data", action="store_true", help="the model alone, no depth frames")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8080, help="viewer port (default 8080)")

@@ -17,8 +17,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
-from handviz.fitting.observation import SCENE_MARGIN
-from handviz.fitting.recording import SegmentedDepth
+from handviz.fitting.observation import SCENE_MARGIN, SegmentedDepth
 from handviz.model.parameters import N_PARAMETERS
 
 

@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 import viser
 
-from handviz.fitting.recording import SegmentedDepth
+from handviz.fitting.observation import SegmentedDepth
+from handviz.pipeline import segmented_depth
 
 DEFAULT_MAX_POINTS = 20_000
 
@@ -157,7 +158,7 @@ def prepare_frame(
             pts = all_points(raw)
             return Prepared(thin(pts, max_points), np.zeros((0, 3)), None, f"no hand found: {exc}")
         hand = np.asarray(seg.points).reshape(-1, 3)
-        depth = SegmentedDepth.of(seg, raw.intrinsics)
+        depth = segmented_depth(seg, raw.intrinsics)
         return Prepared(thin(hand, max_points), hand, depth)
     pts = all_points(raw)
     return Prepared(thin(pts, max_points), pts, None)
@@ -362,9 +363,6 @@ def _close_quietly(feed) -> None:
         feed.close()
     except Exception:
         traceback.print_exc()
-
-
-LIVE_SOURCES = ("synthetic", "freenect", "realsense", "k4a")
 
 
 class PlaybackPanel:

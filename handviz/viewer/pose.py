@@ -16,7 +16,6 @@ import viser
 from handviz.model.parameters import (
     COUPLED_FINGERS,
     INDEX,
-    PARAMETER_NAMES,
     PARAMETERS,
     ParameterError,
     dip_from_pip,
@@ -40,6 +39,7 @@ GROUP_TITLES = {
     "ring": "Ring (R)",
     "little": "Little (L)",
 }
+
 
 def pose_document(theta: np.ndarray) -> dict:
     """The pose as the body of ``POST /fk``; also the pose file the viewer saves and loads."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from handviz.viewer.browser import CHROMIUM, chromium
+from tests.support.browser import CHROMIUM, chromium
 
 pytestmark = pytest.mark.browser
 

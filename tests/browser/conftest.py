@@ -10,8 +10,8 @@ import time
 
 import pytest
 
-from handviz.viewer.browser import CHROMIUM, chromium
 from tests.conftest import wait_until as shared_wait_until
+from tests.support.browser import CHROMIUM, chromium
 
 HAND_RECEIVED = (
     "() => window.__viserMutable && window.__viserMutable.nodeRefFromName['/hand/cylinders']"

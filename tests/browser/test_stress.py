@@ -7,7 +7,6 @@ import pytest
 
 from handviz import HandModel
 from handviz.viewer.app import ViewerApp
-from handviz.viewer.probe import Probe
 from tests.browser.conftest import (
     label_for,
     open_viewer,
@@ -17,6 +16,7 @@ from tests.browser.conftest import (
     wait_until,
 )
 from tests.conftest import free_port
+from tests.support.probe import Probe
 from tests.viewer.fakes import FakeFitter, FakeRecording, fake_backends
 
 SMALL = {"width": 760, "height": 560}
@@ -54,7 +54,7 @@ def viewer(model, rec, fitter, tmp_path_factory):
 
 
 def test_ten_clients_see_one_pose_and_leave_the_server_serving(browser_context, viewer):
-    # One browser tab and nine protocol-level clients (handviz.viewer.probe): each takes the
+    # One browser tab and nine protocol-level clients (tests.support.probe): each takes the
     # same websocket messages as a tab; ten rendering tabs do not fit on a 2-core test machine.
     page = open_viewer(browser_context, viewer.url, SMALL)
     probes = [Probe(viewer.url) for _ in range(9)]

@@ -7,8 +7,9 @@ import pytest
 
 from handviz.cluster.chunks import needs_repair, plan_chunks, stitch
 from handviz.cluster.driver import expand_recordings
-from handviz.cluster.task import ChunkResult, FrameFit
+from handviz.cluster.task import ChunkResult
 from handviz.fitting.results import FitResult
+from handviz.pipeline import FrameFit
 
 
 @pytest.mark.parametrize(

@@ -209,7 +209,7 @@ def test_a_frame_without_a_hand_is_an_error_entry_and_the_rest_is_fitted(tmp_pat
 
 
 def test_whole_recordings_on_an_engine_equal_fit_recording(recordings, tmp_path):
-    from handviz.fitting.recording import fit_recording
+    from handviz.pipeline import fit_recording
 
     try:
         plain = fit_recording(recordings[0], settings=LIGHT)

@@ -131,6 +131,9 @@ def test_corrupt_truncated_and_pickled_files(tmp_path):
         with pytest.raises(RecordingError, match="not a readable .npz") as info:
             open_recording(path)
         assert str(path) in str(info.value)
+        # never an invitation to unpickle: a recording is not a pickle
+        reason = str(info.value).replace(str(path), "")
+        assert "not a valid recording" in reason and "pickle" not in reason
     with pytest.raises(RecordingError, match="no such file"):
         open_recording(tmp_path / "missing.npz")
     with pytest.raises(RecordingError, match="unknown kind"):

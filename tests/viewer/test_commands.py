@@ -13,7 +13,7 @@ from tests.viewer.fakes import FakeRecording, fake_backends
 
 
 def _args(*extra):
-    return build_parser().parse_args(["serve", "--port", str(free_port()), *extra])
+    return build_parser("serve").parse_args(["serve", "--port", str(free_port()), *extra])
 
 
 def _get(url):

@@ -188,14 +188,14 @@ def test_the_fitting_process_gets_what_handviz_fit_gets(model):
     from handviz.depth import open_recording, segment_hand
     from handviz.fitting import fit_frame
     from handviz.fitting.frame import image_evidence
-    from handviz.fitting.recording import SegmentedDepth
+    from handviz.pipeline import segmented_depth
     from handviz.viewer.fitproc import pack_depth, unpack_depth
     from handviz.viewer.fitting import ProcessFitRunner
 
     rec = open_recording(Path(__file__).parents[2] / "demo_data" / "open_to_fist.npz")
     frame = rec[20]
     seg = segment_hand(frame)
-    depth = SegmentedDepth.of(seg, frame.intrinsics)
+    depth = segmented_depth(seg, frame.intrinsics)
     assert depth.scene is not None and depth.arm_axis is not None
     back = unpack_depth(pickle.loads(pickle.dumps(pack_depth(depth))))
     np.testing.assert_array_equal(back.arm_axis, depth.arm_axis)

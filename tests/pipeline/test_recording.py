@@ -10,9 +10,9 @@ import pytest
 from handviz.cli import main
 from handviz.depth.recordings import save_recording
 from handviz.depth.synthetic import synthesize
-from handviz.fitting.recording import fit_recording, write_fit_file
 from handviz.model.geometry import JOINT_NAMES
 from handviz.model.parameters import LOWER, PARAMETER_NAMES, UPPER
+from handviz.pipeline import fit_recording, write_fit_file
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,41 @@
+"""One depth frame: segment the hand, then fit it (by a tracker, or from no pose)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from handviz.depth.frames import DepthFrame
+from handviz.depth.segmentation import HandSegment, segment_hand
+from handviz.fitting import FitResult, FitSettings, Tracker, fit_frame
+from handviz.fitting.observation import SegmentedDepth
+from handviz.model import HandModel
+
+
+def segmented_depth(segment: HandSegment, intrinsics: object) -> SegmentedDepth:
+    """What the fitting reads of a segmentation: depth, mask, intrinsics, the whole frame's
+    depth, and the forearm's axis where the segmentation cut at a wrist (it saw a forearm)."""
+    axis = segment.info.get("axis") if segment.info.get("wrist") is not None else None
+    return SegmentedDepth(
+        segment.depth,
+        segment.mask,
+        intrinsics,
+        None if axis is None else np.asarray(axis, dtype=float),
+        segment.scene,
+    )
+
+
+def fit_depth_frame(
+    frame: DepthFrame,
+    model: HandModel,
+    tracker: Tracker | None,
+    settings: FitSettings | None = None,
+) -> FitResult:
+    """Segment one depth frame and fit it: by the tracker when tracking, else from no pose.
+
+    Raises FitError or SegmentationError when the frame holds no hand to fit.
+    """
+    segment = segment_hand(frame)
+    depth = segmented_depth(segment, frame.intrinsics)
+    if tracker is not None:
+        return tracker.update(segment.points, depth)
+    return fit_frame(segment.points, model, depth=depth, settings=settings)
