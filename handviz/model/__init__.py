@@ -8,7 +8,7 @@ from handviz.model.geometry import (
     Primitive,
     default_geometry,
 )
-from handviz.model.hand import HandModel, Pose
+from handviz.model.hand import SIDES, HandModel, Pose, Side
 from handviz.model.parameters import (
     DIP_PER_PIP,
     LOWER,
@@ -30,6 +30,7 @@ __all__ = [
     "PARAMETERS",
     "PARAMETER_NAMES",
     "SEGMENT_NAMES",
+    "SIDES",
     "UPPER",
     "GeometryError",
     "HandGeometry",
@@ -38,6 +39,7 @@ __all__ = [
     "ParameterError",
     "Pose",
     "Primitive",
+    "Side",
     "clamp_theta",
     "default_geometry",
     "dip_from_pip",

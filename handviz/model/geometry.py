@@ -163,8 +163,16 @@ class Primitive:
 _Z_TO_Y = np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])
 
 
-def primitives(geometry: HandGeometry) -> list[Primitive]:
-    """The 2 palm boxes and 14 phalanx cylinders, each with its rest transform."""
+def primitives(geometry: HandGeometry, side: str = "right") -> list[Primitive]:
+    """The 2 palm boxes and 14 phalanx cylinders, each with its rest transform; a left hand's
+    are the right's mirrored in x (``S R S``: still a proper rigid motion, since every primitive
+    is symmetric in its own x)."""
+    if side == "left":
+        s = np.diag([-1.0, 1.0, 1.0, 1.0])
+        return [
+            Primitive(p.name, p.segment, p.kind, p.dimensions, s @ p.rest_transform @ s)
+            for p in primitives(geometry)
+        ]
     s = geometry.scale
     out = []
     for box in geometry.palm:

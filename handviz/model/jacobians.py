@@ -38,6 +38,10 @@ class ModelData:
     :func:`model_data`."""
 
     def __init__(self, model: HandModel):
+        if model.is_left:
+            # the tables are the right hand's chain; a left hand is fitted (and solved) as the
+            # right hand's mirror image: mirror the data, not the tables
+            raise ValueError("ModelData describes a right hand; use model.with_side('right')")
         self.model = model
         self.scale = float(model.geometry.scale)
         self.k = chain_constants(model.geometry)

@@ -97,7 +97,7 @@ class Factor:
 
     name: str  # "T8", "P2", ...
     matrix: np.ndarray  # 4x4
-    kind: Literal["translation", "rotation"]
+    kind: Literal["translation", "rotation", "mirror"]
     formula: str  # "Tr(x, y, z)", "Rx(mcp_x_I)", "Tr(-j)", ...
     parameter: str | None  # the pose parameter it depends on (None for fixed translations)
     axis: Literal["x", "y", "z"] | None  # rotation axis
@@ -185,6 +185,47 @@ def factor_chain(segment: str, theta: np.ndarray, geometry: HandGeometry) -> lis
         n2,
         tr("N1", -q, "Tr(-q)", None, f"{f}_dip"),
     ]
+
+
+# -- left hands: the mirror image ----------------------------------------------------------------
+
+#: The mirror of x (spec, "Left hands"): a left hand posed with theta is the right hand posed with
+#: theta mirrored in the plane through the wrist perpendicular to world x, ``S = diag(-1, 1, 1)``
+#: about ``x = theta.x``; its segment frames are ``S F S`` (mirrored in the world and in the rest
+#: coordinates), so the left rest pose has the thumb at -x.
+X_MIRROR = np.diag([-1.0, 1.0, 1.0, 1.0])
+
+
+def mirror_frames(frames: np.ndarray, thetas: np.ndarray) -> np.ndarray:
+    """The left hand's frames (N, S, 4, 4) of poses (N, 21) from the right hand's: S F S, the
+    world mirror taken about each pose's wrist x. Every frame stays a proper rigid motion of a
+    mirrored rest pose: applied to mirrored rest coordinates, it gives mirrored world points."""
+    out = np.array(frames, dtype=float, copy=True)
+    out[..., 0, :] *= -1.0  # S @ F
+    out[..., :, 0] *= -1.0  # F @ S
+    out[..., 0, 3] += 2.0 * np.asarray(thetas, dtype=float)[:, None, 0]
+    return out
+
+
+def mirrored_chain(chain: list[Factor], theta: np.ndarray) -> list[Factor]:
+    """A left hand's factors: the right hand's between the two mirrors, ``Sw ... S`` (S mirrors
+    the rest coordinates' x, Sw the world's about the wrist's x)."""
+    x = float(np.asarray(theta, dtype=float)[0])
+    world = X_MIRROR.copy()
+    world[0, 3] = 2.0 * x
+    return [
+        Factor("Sw", world, "mirror", "Sx about x = x (the wrist)", "x", "x", None, "wrist"),
+        *chain,
+        Factor("S", X_MIRROR.copy(), "mirror", "Sx (rest coordinates)", None, "x", None, "wrist"),
+    ]
+
+
+def mirror_points(points: np.ndarray, thetas: np.ndarray) -> np.ndarray:
+    """World points (N, K, 3) of the right hand in poses (N, 21), mirrored into the left hand's:
+    x -> 2 theta.x - x."""
+    out = np.array(points, dtype=float, copy=True)
+    out[..., 0] = 2.0 * np.asarray(thetas, dtype=float)[:, None, 0] - out[..., 0]
+    return out
 
 
 # -- batched products ----------------------------------------------------------------------------
