@@ -1,0 +1,71 @@
+"""The palm's orientation: the seed's Euler angles to a rotation and back, inside their ranges.
+
+The palm turns by ``G = Ry(pitch) Rx(yaw) Rz(roll)`` (spec section 2: the static z-x-y order,
+SciPy's ``Rotation.from_euler("zxy", [roll, yaw, pitch])``). Not every rotation has angles
+inside the ranges (yaw -90..90, pitch 0..180, roll -45..180): :func:`palm_angles` gives the
+exact angles where they exist and otherwise the reachable orientation nearest to the one asked
+(the smallest rotation between them), which is what a user dragging the palm, or an animation
+between two keys, should get.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import minimize
+from scipy.spatial.transform import Rotation
+
+from handviz.model.parameters import INDEX, LOWER, ORIENTATION, UPPER
+
+_LO, _HI = LOWER[ORIENTATION], UPPER[ORIENTATION]  # yaw, pitch, roll
+_YPR = [INDEX["yaw"], INDEX["pitch"], INDEX["roll"]]
+assert _YPR == list(range(ORIENTATION.start, ORIENTATION.stop))
+
+
+def palm_rotation(yaw: float, pitch: float, roll: float) -> Rotation:
+    """The palm's rotation G = Ry(pitch) Rx(yaw) Rz(roll) of angles in degrees."""
+    return Rotation.from_euler("zxy", [roll, yaw, pitch], degrees=True)
+
+
+def _wrapped(angles: np.ndarray) -> np.ndarray:
+    """Angles (yaw, pitch, roll) moved by whole turns into [lower, lower + 360)."""
+    return _LO + np.mod(np.asarray(angles, dtype=float) - _LO, 360.0)
+
+
+def _exact(rotation: Rotation) -> np.ndarray | None:
+    roll, yaw, pitch = rotation.as_euler("zxy", degrees=True)
+    # the z-x-y decomposition has two solutions (yaw, pitch, roll) and
+    # (180 - yaw, pitch + 180, roll + 180); either may be the one inside the ranges
+    for candidate in ([yaw, pitch, roll], [180.0 - yaw, pitch + 180.0, roll + 180.0]):
+        angles = _wrapped(candidate)
+        if np.all(angles <= _HI + 1e-9):
+            return np.minimum(angles, _HI)
+    return None
+
+
+def palm_angles(rotation: Rotation | np.ndarray) -> tuple[np.ndarray, float]:
+    """The angles (yaw, pitch, roll, degrees, inside their ranges) of the reachable palm
+    orientation nearest to ``rotation`` (a SciPy Rotation or a 3x3 matrix), and the angle in
+    degrees between the two (0 where the orientation is reachable)."""
+    if not isinstance(rotation, Rotation):
+        rotation = Rotation.from_matrix(np.asarray(rotation, dtype=float))
+    exact = _exact(rotation)
+    if exact is not None:
+        return exact, 0.0
+
+    def gap(angles: np.ndarray) -> float:
+        return float((palm_rotation(*angles).inv() * rotation).magnitude())
+
+    # the nearest point of the box: from the box's corners and centre, and from the clipped
+    # solutions, a bounded local search; keep the best
+    roll, yaw, pitch = rotation.as_euler("zxy", degrees=True)
+    starts = [np.clip(_wrapped([yaw, pitch, roll]), _LO, _HI)]
+    starts.append(np.clip(_wrapped([180.0 - yaw, pitch + 180.0, roll + 180.0]), _LO, _HI))
+    starts += [np.array([y, p, r], dtype=float) for y in (-90, 0, 90) for p in (0, 90, 180)
+               for r in (-45, 60, 180)]  # fmt: skip
+    starts = sorted(starts, key=gap)[:4]
+    best = None
+    for x0 in starts:
+        res = minimize(gap, x0, method="L-BFGS-B", bounds=list(zip(_LO, _HI, strict=True)))
+        if best is None or res.fun < best.fun:
+            best = res
+    return np.clip(best.x, _LO, _HI), float(np.degrees(best.fun))

@@ -1,0 +1,39 @@
+"""The palm's orientation: Euler angles inside their ranges, exact where they exist."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from handviz.model.orientation import palm_angles, palm_rotation
+from handviz.model.parameters import LOWER, ORIENTATION, UPPER
+from tests.conftest import random_poses
+
+LO, HI = LOWER[ORIENTATION], UPPER[ORIENTATION]
+
+
+def test_reachable_orientations_give_their_angles_back():
+    for theta in random_poses(300, seed=5):
+        rotation = palm_rotation(*theta[ORIENTATION])
+        angles, gap = palm_angles(rotation)
+        assert gap == 0.0
+        assert np.all(angles >= LO) and np.all(angles <= HI)
+        again = palm_rotation(*angles)
+        assert (again.inv() * rotation).magnitude() < 1e-9  # the same rotation
+
+
+def test_an_unreachable_orientation_goes_to_the_nearest_reachable_one():
+    rng = np.random.default_rng(3)
+    reachable = Rotation.from_euler(
+        "zxy", rng.uniform(LO[[2, 0, 1]], HI[[2, 0, 1]], size=(8000, 3)), degrees=True
+    )
+    misses = 0
+    for rotation in Rotation.random(30, random_state=1):
+        angles, gap = palm_angles(rotation)
+        assert np.all(angles >= LO) and np.all(angles <= HI)
+        got = (palm_rotation(*angles).inv() * rotation).magnitude()
+        assert abs(np.degrees(got) - gap) < 1e-6
+        # no sampled reachable orientation is nearer than the one found (within 0.5 degrees)
+        nearest = np.degrees((reachable.inv() * rotation).magnitude().min())
+        misses += np.degrees(got) > nearest + 0.5
+    assert misses == 0
