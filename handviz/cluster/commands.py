@@ -56,6 +56,13 @@ def configure_fit(p: argparse.ArgumentParser) -> None:
         help="camera of image folders without intrinsics.json (sr305, kinect_v1, nyu)",
     )
     p.add_argument("--max-frames", type=int, default=None, metavar="N", help="fit the first N")
+    p.add_argument(
+        "--hand-at",
+        type=_pixel,
+        metavar="U,V",
+        help="the pixel where the hand is in the first frame (of each chunk); later frames "
+        "follow it (for a frame where the hand is not what segmentation finds first)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     g = p.add_argument_group("engines (chunked fitting on a process pool or a cluster)")
     g.add_argument(
@@ -88,6 +95,16 @@ def configure_fit(p: argparse.ArgumentParser) -> None:
         help=f"each chunk starts V frames early to settle tracking (default {DEFAULT_OVERLAP})",
     )
     p.set_defaults(func=run)
+
+
+def _pixel(text: str) -> tuple[float, float]:
+    try:
+        u, v = (float(c) for c in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a pixel U,V (two numbers), got {text!r}"
+        ) from None
+    return u, v
 
 
 def wants_engine(args: argparse.Namespace) -> bool:
@@ -192,6 +209,7 @@ def run(args: argparse.Namespace) -> int:
             calibrate=args.calibrate,
             max_frames=args.max_frames,
             sensor=args.sensor,
+            hand_at=args.hand_at,
             chunk_frames=chunk_frames,
             overlap=args.overlap,
             resume=args.resume,

@@ -105,6 +105,7 @@ def fit_recordings(
     calibrate: bool = False,
     max_frames: int | None = None,
     sensor: str | None = None,
+    hand_at: tuple[float, float] | None = None,
     chunk_frames: int | None = None,
     overlap: int = 0,
     resume: bool = False,
@@ -118,7 +119,13 @@ def fit_recordings(
     report, ``on_outcome(outcome)`` as each recording finishes (fitted, skipped or failed).
     """
     settings = settings or FitSettings()
-    options = {"track": track, "settings": settings, "calibrate": calibrate, "sensor": sensor}
+    options = {
+        "track": track,
+        "settings": settings,
+        "calibrate": calibrate,
+        "sensor": sensor,
+        "hand_at": hand_at,
+    }
     run = _Run(engine, options, on_outcome)
     run.plan(recordings, outs, max_frames, chunk_frames, overlap, resume)
     if on_total is not None:

@@ -98,6 +98,7 @@ def fit_chunk(
     settings: FitSettings | None = None,
     calibrate: bool = False,
     sensor: str | None = None,
+    hand_at: tuple[float, float] | None = None,
     progress: Callable[[int], None] | None = None,
     initial: np.ndarray | None = None,
 ) -> ChunkResult:
@@ -117,7 +118,7 @@ def fit_chunk(
     tracker = None
     if track:  # with ``initial``, as if it had fitted frame start - 1
         tracker = Tracker(model, settings, calibrate=calibrate, initial_theta=initial)
-    frames = fit_frames(recording, range(start, stop), model, tracker, settings, progress)
+    frames = fit_frames(recording, range(start, stop), model, tracker, settings, progress, hand_at)
     wall, cpu = time.perf_counter() - started, time.process_time() - cpu_started
     thread_cpu = time.thread_time() - thread_started
     worker = f"{socket.gethostname()}:{os.getpid()}"

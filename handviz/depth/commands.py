@@ -24,6 +24,18 @@ def configure_synth(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--no-wall", action="store_true", help="no wall behind (0 = no reading there; smaller)"
     )
+    p.add_argument(
+        "--scene",
+        choices=["random"],
+        help="instead of a motion: a random scene a frame (arm directions, hand orientations, "
+        "right and left hands, bodies, held objects, tables with clutter, head-mounted views), "
+        "with per-pixel labels",
+    )
+    p.add_argument(
+        "--sensor",
+        default="kinect_v1",
+        help="the camera of --scene random: kinect_v1, sr305 or azure (default kinect_v1)",
+    )
     p.add_argument("--out", type=Path, required=True, help="output file, .npz")
     p.set_defaults(func=run_synth)
 
@@ -90,6 +102,9 @@ def run_synth(args) -> int:
     from handviz.depth.recordings import save_recording
     from handviz.depth.synthetic import KinectNoise, synthesize
 
+    if args.scene == "random":
+        return _run_random_scenes(args, __version__)
+
     effects = KinectNoise(wall_mm=None) if args.no_wall else KinectNoise()
     if args.no_noise:
         effects = effects.sensor_free()
@@ -107,6 +122,30 @@ def run_synth(args) -> int:
     }
     path = save_recording(args.out, **out, meta=meta)
     print(f"wrote {path}: {args.frames} frames of {args.motion}, {_size(path)}")
+    return 0
+
+
+def _run_random_scenes(args, version: str) -> int:
+    from handviz.depth.recordings import save_recording
+    from handviz.depth.scenes import SENSORS, scene_recording
+
+    if args.sensor not in SENSORS:
+        raise ValueError(f"unknown --sensor {args.sensor!r}; sensors are {', '.join(SENSORS)}")
+    with _progress(args.frames, "synth random scenes") as bar:
+        out = scene_recording(args.frames, args.seed, args.sensor, args.fps, progress=bar.update)
+    scenes = out.pop("scenes")
+    meta = {
+        "generator": f"handviz {version} synth",
+        "command": f"handviz synth --scene random --frames {args.frames} --seed {args.seed} "
+        f"--sensor {args.sensor} --out {args.out.name}",
+        "scene": "random",
+        "seed": args.seed,
+        "sensor": args.sensor,
+        "frames": scenes,
+    }
+    path = save_recording(args.out, **out, meta=meta)
+    kinds = sorted({s["kind"] for s in scenes})
+    print(f"wrote {path}: {args.frames} random scenes ({', '.join(kinds)}), {_size(path)}")
     return 0
 
 

@@ -3,7 +3,9 @@
 Readers, chosen by what the path is (:func:`open_recording`):
 
 - native ``.npz`` (compressed): ``depth`` (N, H, W) uint16 mm, ``intrinsics`` (4,) fx fy cx cy,
-  ``timestamps`` (N,) s, optional ``theta`` (N, 21) ground truth, optional ``meta`` (JSON text);
+  ``timestamps`` (N,) s, optional ``theta`` (N, 21) ground truth, optional ``labels`` (N, H, W)
+  uint8 per-pixel classes (0 background, 1 hand, 2 arm, 3 body, 4 object), optional ``meta``
+  (JSON text);
 - a folder of 16-bit PNG depth images with ``intrinsics.json`` (fx, fy, cx, cy, width, height,
   ``depth_unit_mm``, optional ``fps``), or the same given as arguments or by a known sensor name
   (``sensor="sr305"``), for folders such as the SR305 frames that carry no ``intrinsics.json``;
@@ -29,6 +31,7 @@ import numpy as np
 
 from handviz.depth.camera import KINECT_V1, SR305, Intrinsics, project, world_to_camera
 from handviz.depth.frames import DepthFrame
+from handviz.depth.labels import LABEL_CLASSES
 from handviz.files import write_atomic
 from handviz.model.parameters import N_PARAMETERS, ParameterError, prepare_thetas
 
@@ -75,8 +78,11 @@ class Recording(Sequence[DepthFrame]):
         theta: np.ndarray | None = None,
         fps: float | None = None,
         meta: dict | None = None,
+        labels: np.ndarray | None = None,
     ):
         self.name = name
+        #: (N, H, W) uint8 per-pixel classes where the recording has them (synthetic scenes)
+        self.labels = labels
         self.path = path
         self.intrinsics = intrinsics
         self.timestamps = np.asarray(timestamps, dtype=float)
@@ -172,6 +178,7 @@ def _check_native(
     intrinsics: np.ndarray,
     timestamps: np.ndarray,
     theta: np.ndarray | None,
+    labels: np.ndarray | None = None,
 ) -> None:
     """Raise RecordingError (prefixed by ``where``) for any array that breaks the format (of
     the depth images only their shape and dtype: a reader may not have decoded them all)."""
@@ -211,6 +218,17 @@ def _check_native(
             prepare_thetas(theta)
         except ParameterError as exc:
             raise RecordingError(f"{where}: 'theta': {exc}") from None
+    if labels is not None:
+        if labels.shape != tuple(depth_shape) or labels.dtype != np.uint8:
+            raise RecordingError(
+                f"{where}: 'labels' must be uint8 of the depth's shape {tuple(depth_shape)}, "
+                f"got {labels.shape} dtype {labels.dtype}"
+            )
+        if labels.size and int(labels.max()) >= len(LABEL_CLASSES):
+            raise RecordingError(
+                f"{where}: 'labels' holds class {int(labels.max())}; the classes are "
+                f"{', '.join(f'{k} {n}' for k, n in enumerate(LABEL_CLASSES))}"
+            )
 
 
 def save_recording(
@@ -220,13 +238,15 @@ def save_recording(
     timestamps: np.ndarray,
     theta: np.ndarray | None = None,
     meta: Mapping | None = None,
+    labels: np.ndarray | None = None,
 ) -> Path:
     """Write a native recording (compressed ``.npz``) atomically: a temp file, then a rename.
 
     ``depth`` (N, H, W) uint16 mm (a float or other integer array is rounded into uint16 if its
     values fit), ``intrinsics`` an :class:`Intrinsics` (its size must match) or (4,) fx fy cx cy,
     ``timestamps`` (N,) s, ``theta`` (N, 21) optional ground truth, ``meta`` optional JSON-able
-    mapping (e.g. how the recording was made).
+    mapping (e.g. how the recording was made), ``labels`` (N, H, W) uint8 optional per-pixel
+    classes (:data:`LABEL_CLASSES`).
     """
     path = Path(path)
     if path.suffix != ".npz":
@@ -250,10 +270,13 @@ def save_recording(
     intr = np.asarray(intrinsics, dtype=float)
     stamps = np.asarray(timestamps, dtype=float)
     th = None if theta is None else np.asarray(theta, dtype=float)
-    _check_native(str(path), depth.shape, depth.dtype, intr, stamps, th)
+    lab = None if labels is None else np.asarray(labels)
+    _check_native(str(path), depth.shape, depth.dtype, intr, stamps, th, lab)
     arrays = {"depth": depth, "intrinsics": intr, "timestamps": stamps}
     if th is not None:
         arrays["theta"] = th
+    if lab is not None:
+        arrays["labels"] = lab
     if meta:
         arrays["meta"] = np.array(json.dumps(dict(meta)))
     return write_atomic(path, lambda fh: np.savez_compressed(fh, **arrays))
@@ -313,7 +336,8 @@ def read_native(path: str | Path, frames: range | None = None) -> Recording:
                     f"{path}: missing key(s) {', '.join(map(repr, missing))} "
                     f"(it has {sorted(keys) or 'none'}; a recording needs {list(NATIVE_KEYS)})"
                 )
-            wanted = {*NATIVE_KEYS, "theta", "meta"} - ({"depth"} if frames else set())
+            wanted = {*NATIVE_KEYS, "theta", "meta", "labels"}
+            wanted -= {"depth", "labels"} if frames else set()
             arrays = {k: npz[k] for k in keys & wanted}
         streamed = _read_depth_frames(path, frames) if frames else None
         if streamed is not None:
@@ -336,8 +360,10 @@ def read_native(path: str | Path, frames: range | None = None) -> Recording:
                 path, "it holds Python objects, which a recording never does"
             ) from None
         raise _unreadable(path, f"corrupt or truncated? {exc}") from None
-    theta = arrays.get("theta")
-    _check_native(str(path), shape, dtype, arrays["intrinsics"], arrays["timestamps"], theta)
+    theta, labels = arrays.get("theta"), arrays.get("labels")
+    _check_native(
+        str(path), shape, dtype, arrays["intrinsics"], arrays["timestamps"], theta, labels
+    )
     meta = {}
     if "meta" in arrays:
         try:
@@ -355,7 +381,9 @@ def read_native(path: str | Path, frames: range | None = None) -> Recording:
         return depth[i - first].astype(np.float32)
 
     theta = None if theta is None else theta.astype(float)
-    return Recording(path.stem, path, intr, arrays["timestamps"], load, theta, meta=meta)
+    return Recording(
+        path.stem, path, intr, arrays["timestamps"], load, theta, meta=meta, labels=labels
+    )
 
 
 # -- image folders -------------------------------------------------------------------------------

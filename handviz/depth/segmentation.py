@@ -1,15 +1,20 @@
-"""Cut the hand out of a full depth frame, and cut it at the wrist.
+"""Find the hands in a full depth frame, and cut each at the wrist.
 
-The hard cases are real: the torso is often as near as the hand or nearer, and the forearm
-usually runs off the image, so neither "the nearest blob" nor "a blob that does not touch the
-border" works alone. What tells a hand apart here is shape, measured in mm:
+The hard cases are real: the torso is often as near as the hand or nearer, the forearm usually
+runs off the image, the hand holds a bottle, a head-mounted camera sees a table full of things.
+Neither "the nearest blob" nor "a blob that does not touch the border" works. What tells a hand
+apart here is shape, measured in mm, at two scales: the limbs' outlines (below), and the local
+depth pattern of each pixel, which a random forest trained on the renderer's labelled scenes
+reads as hand, arm, body, object or background (:mod:`handviz.depth.classifier`):
 
 1. On a coarse grid (every ``coarse_stride``-th pixel), split the valid depth into smooth surfaces
    (connected components that do not cross a depth jump of more than ``jump_mm``).
 2. Measure each pixel's local half-width (distance to its surface's edge, in mm at its depth).
    Whatever is thicker than ``body_half_width_mm`` (torso, head, wall) is body, together with
    what lies within that distance of it in the same surface (a morphological opening). What is
-   left are limbs: arms and hands, which are thinner.
+   left are limbs: arms and hands, which are thinner, and things of their size. The forest
+   classifies the limb pixels; those it calls an object or a body (a held bottle, a bowl, a
+   head) leave the limbs.
 3. Limbs of hand size are candidates. A limb's anchor is where it leaves the image or joins a
    body; the point farthest from it starts the search for the tip. The arm's axis is the
    principal direction of the forearm part (``forearm_window`` hand lengths from there), the tip
@@ -17,11 +22,17 @@ border" works alone. What tells a hand apart here is shape, measured in mm:
    the narrower wrist and forearm: coming from the forearm, the cut goes where the width first
    rises ``wrist_rise`` above the forearm's, or falls ``wrist_drop`` below it (a palm seen
    edge-on is thinner than the forearm). Without a narrowing the cut is ``fallback_cut``
-   hand lengths from the tip; without a forearm in view, nothing is cut. The candidate with the
-   best score wins: nearness, a wrist narrowing, and little contact with a body or the image
-   edge (see ``rank_bonus_mm`` and ``contact_penalty``).
+   hand lengths from the tip; without a forearm in view, nothing is cut. Each end of each limb
+   is tried; each try is scored by nearness, a wrist narrowing, little contact with a body or
+   the image edge, and how much more hand than arm the forest sees in its hand part (the sign of
+   the right end; see ``rank_bonus_mm``, ``contact_penalty`` and ``label_weight_mm``). The best
+   try of each limb is a hand; the best of those is the hand.
 4. Back on the full-resolution image, around the coarse hand: the pixels whose depth agrees
-   with the coarse hand pixels near them, on the hand's side of the wrist plane.
+   with the coarse hand pixels near them, on the hand's side of the wrist plane, and not in a
+   cell the forest called an object or a body.
+
+:func:`segment_hands` returns every hand found, best first; :func:`segment_hand` the best, or
+the one at a pixel the user pointed at (``near=(u, v)``).
 """
 
 from __future__ import annotations
@@ -33,7 +44,9 @@ import numpy as np
 from scipy import ndimage as ndi
 
 from handviz.depth.camera import Intrinsics, camera_to_world
+from handviz.depth.classifier import coarse_stride, pixel_forest
 from handviz.depth.frames import DepthFrame
+from handviz.depth.labels import ARM, BODY, HAND, OBJECT
 
 _CROSS = ndi.generate_binary_structure(2, 1)
 _SQUARE = ndi.generate_binary_structure(2, 2)
@@ -52,7 +65,7 @@ _DIRECT_NEIGHBOURS = [
 
 
 class SegmentationError(ValueError):
-    """No hand found in a frame; the message says what was looked for."""
+    """No hand found in a frame (or none at the point given); the message says what was seen."""
 
 
 @dataclass
@@ -72,10 +85,22 @@ class SegmentationParams:
     #: coarse pixels this close to the image edge count as leaving the image
     border_margin_px: int = 2
     #: choosing among candidates: score = rank_bonus_mm * rank - hand depth (mm)
-    #: - contact_penalty * contact (mm); rank 2 = wrist narrowing, 1 = fallback cut, 0 = no
-    #: forearm; contact = how long the hand part touches a body or the image edge
+    #: - contact_penalty * contact (mm) + label_weight_mm * (hand share - arm share); rank 2 =
+    #: wrist narrowing, 1 = fallback cut, 0 = no forearm; contact = how long the hand part
+    #: touches a body or the image edge; the shares: the forest's mean class shares over the
+    #: hand part's pixels
     rank_bonus_mm: float = 150.0
     contact_penalty: float = 3.0
+    label_weight_mm: float = 150.0
+    #: a try whose hand part the forest calls hand less than this (mean share) is no hand
+    min_hand_share: float = 0.1
+    #: the forest reads every other limb pixel (a checkerboard; the rest take their
+    #: neighbours' classes): half the time, the same hands
+    classify_checkerboard: bool = True
+    #: what the forest calls an object or a body leaves the limbs in pieces of this size
+    min_other_area_mm2: float = 1200.0
+    #: how many hands segment_hands returns at most (one per limb)
+    max_hands: int = 4
     #: the expected hand length, wrist to the tip of the middle finger
     hand_length_mm: float = 190.0
     #: limbs smaller than this (seen area) are not tried
@@ -130,6 +155,8 @@ class SegmentationParams:
         for name in ("jump_mm", "body_half_width_mm", "hand_length_mm", "depth_margin_mm"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.max_hands < 1:
+            raise ValueError(f"max_hands must be at least 1, got {self.max_hands}")
 
 
 class HandSegment:
@@ -216,10 +243,10 @@ def _coarse_points(d: np.ndarray, vv: np.ndarray, uu: np.ndarray, intr: Intrinsi
 
 
 class _Coarse:
-    """The coarse analysis of one frame: surfaces, body, limbs."""
+    """The coarse analysis of one frame: surfaces, body, the forest's classes, limbs."""
 
     def __init__(self, depth: np.ndarray, intr: Intrinsics, p: SegmentationParams):
-        s = p.coarse_stride or max(1, round(intr.width / 160))
+        s = p.coarse_stride or coarse_stride(intr.width)
         self.s = s
         d = np.ascontiguousarray(depth[::s, ::s], dtype=np.float32)
         self.d = d
@@ -230,7 +257,37 @@ class _Coarse:
         f = 0.5 * (intr.fx + intr.fy)
         self.mm_per_px = d * np.float32(s / f)  # the coarse pixel pitch at each depth
         self.body = body = self._body(lab, d, s * 2, f, p)
-        self.limb_mask = surf & ~body
+        limbs = surf & ~body
+        # the forest's classes of the limb pixels (0 elsewhere), and its hand and arm shares:
+        # asked at every other limb pixel (a checkerboard), each pixel then takes the mean of
+        # the asked ones in its 3 x 3 neighbourhood, so single pixels the forest got wrong
+        # (noise on a real palm) do not make holes either
+        asked = limbs.copy()
+        if p.classify_checkerboard:
+            asked &= (np.add.outer(np.arange(d.shape[0]), np.arange(d.shape[1])) % 2) == 0
+        rows, cols = np.nonzero(asked)
+        shares = np.zeros(d.shape + (5,), dtype=np.float32)
+        if len(rows):
+            shares[rows, cols] = pixel_forest().predict(d, rows, cols, intr.fx / s, intr.fy / s)
+        weight = ndi.uniform_filter(asked.astype(np.float32), size=3, mode="constant")
+        shares = ndi.uniform_filter(shares, size=(3, 3, 1), mode="constant")
+        shares /= np.maximum(weight, 1e-6)[..., None]
+        self.cls = np.where(limbs, shares.argmax(axis=-1), 0).astype(np.uint8)
+        self.hand_share, self.arm_share = shares[..., HAND], shares[..., ARM]
+        # objects and bodies the forest saw are not limbs (a held bottle, a bowl, a head): the
+        # pieces of them of some size (a few pixels of one inside a palm are noise)
+        other = (self.cls == OBJECT) | (self.cls == BODY)
+        pieces, n = ndi.label(other, structure=_SQUARE)
+        if n:
+            pitch = d * np.float32(s / f)
+            area = np.bincount(pieces.ravel(), weights=(pitch * pitch).ravel(), minlength=n + 1)
+            big = area >= p.min_other_area_mm2
+            big[0] = False
+            other = big[pieces]
+        noise = ((self.cls == OBJECT) | (self.cls == BODY)) & ~other
+        # ... they take their next likeliest class: background, hand or arm
+        self.cls[noise] = shares[noise][:, : OBJECT - 1].argmax(axis=-1)
+        self.limb_mask = limbs & ~other
         self.limbs, self.n_limbs = ndi.label(self.limb_mask, structure=_CROSS)
         # where a limb joins a body of the same surface, and where it leaves the image
         same_body = np.zeros_like(surf)
@@ -291,6 +348,13 @@ class _Coarse:
         sv, su = self.limb_slices[limb - 1]
         return self.d[sv, su][self.limbs[sv, su] == limb]
 
+    def distance(self, limb: int, point: np.ndarray, intr: Intrinsics) -> float:
+        """How far (mm) a limb's nearest pixel is from a camera-frame point."""
+        sv, su = self.limb_slices[limb - 1]
+        vv, uu = np.nonzero(self.limbs[sv, su] == limb)
+        pts = _coarse_points(self.d, vv + sv.start, uu + su.start, intr, self.s)
+        return float(np.linalg.norm(pts - point, axis=1).min())
+
     def nearest(self, limb: int) -> float:
         """The nearest depth of a limb."""
         return float(self._values(limb).min())
@@ -321,13 +385,21 @@ _RANK = {"narrowing": 2, "fallback": 1, "none": 0}
 
 def _measure(coarse: _Coarse, vv: np.ndarray, uu: np.ndarray, pts: np.ndarray, how: str, p):
     """A hand part's seen area (mm^2), contact with a body or the image edge (mm), mean depth
-    (mm) and score (see ``SegmentationParams.rank_bonus_mm``)."""
+    (mm), the forest's mean hand share over it, and its score (see
+    ``SegmentationParams.rank_bonus_mm``)."""
     pitch = coarse.mm_per_px[vv, uu].astype(float)
     touching = coarse.body_contact[vv, uu] | coarse.border_contact[vv, uu]
     area, contact = float((pitch**2).sum()), float(pitch[touching].sum())
     depth = float(pts[:, 2].mean()) if len(pts) else np.inf
-    score = p.rank_bonus_mm * _RANK[how.split()[0]] - depth - p.contact_penalty * contact
-    return area, contact, depth, score
+    hand = float(coarse.hand_share[vv, uu].mean()) if len(vv) else 0.0
+    arm = float(coarse.arm_share[vv, uu].mean()) if len(vv) else 0.0
+    score = (
+        p.rank_bonus_mm * _RANK[how.split()[0]]
+        - depth
+        - p.contact_penalty * contact
+        + p.label_weight_mm * (hand - arm)
+    )
+    return area, contact, depth, hand, score
 
 
 def _find_hand(
@@ -403,15 +475,22 @@ def _find_hand(
         along = _dot(rel, axis)
         cut_at, how = -np.inf, "none (no forearm in view)"
     keep = near & (along >= cut_at)
-    hand_area, contact, depth, score = _measure(coarse, vv[keep], uu[keep], pts[keep], how, p)
+    hand_area, contact, depth, hand, score = _measure(coarse, vv[keep], uu[keep], pts[keep], how, p)
     info.update(
-        cut=how, hand_area_mm2=round(hand_area), contact_mm=round(contact), hand_depth_mm=depth
+        cut=how,
+        hand_area_mm2=round(hand_area),
+        contact_mm=round(contact),
+        hand_depth_mm=depth,
+        hand_share=round(hand, 3),
     )
     info["reversed"] = reverse
+    info["limb"] = limb
     found = (vv[keep], uu[keep], pts[keep], tip, axis, cut_at)
     if not p.min_hand_area_mm2 <= hand_area <= p.max_hand_area_mm2:
         # kept for _with_small_pieces: a part of a hand split by a depth jump
         return found, {**info, "rejected": "hand area out of range"}
+    if hand < p.min_hand_share:
+        return found, {**info, "rejected": "the forest sees too little hand in it"}
     info["score"] = score
     return found, info
 
@@ -489,13 +568,19 @@ def _joined_with_pieces(coarse: _Coarse, found, info: dict, intr: Intrinsics, p)
     if joined is found:
         return found, info
     vv, uu, pts = joined[:3]
-    area, contact, depth, score = _measure(coarse, vv, uu, pts, info["cut"], p)
+    area, contact, depth, hand, score = _measure(coarse, vv, uu, pts, info["cut"], p)
     info = {k: v for k, v in info.items() if k != "rejected"}
     info.update(
-        joined=True, hand_area_mm2=round(area), contact_mm=round(contact), hand_depth_mm=depth
+        joined=True,
+        hand_area_mm2=round(area),
+        contact_mm=round(contact),
+        hand_depth_mm=depth,
+        hand_share=round(hand, 3),
     )
     if not p.min_hand_area_mm2 <= area <= p.max_hand_area_mm2:
         return joined, {**info, "rejected": "hand area out of range"}
+    if hand < p.min_hand_share:
+        return joined, {**info, "rejected": "the forest sees too little hand in it"}
     return joined, {**info, "score": score}
 
 
@@ -552,23 +637,30 @@ def _wrist_from_profile(along: np.ndarray, side: np.ndarray, p: SegmentationPara
     return -p.fallback_cut * hl, "fallback (no narrowing seen)", palm_w
 
 
-def segment_hand(frame: DepthFrame, params: SegmentationParams | None = None) -> HandSegment:
-    """Find the hand in a full depth frame and cut it at the wrist.
+def segment_hands(
+    frame: DepthFrame,
+    params: SegmentationParams | None = None,
+    near: tuple[float, float] | None = None,
+) -> list[HandSegment]:
+    """Every hand found in a full depth frame, each cut at its wrist, best first (one a limb).
 
-    Raises :class:`SegmentationError` when no limb of hand size passes the checks.
+    ``near`` (u, v): a pixel the user says the hand is at; the hand there comes first (the try
+    of its limb whose hand part holds the point, or is nearest to it). Raises
+    :class:`SegmentationError` when no hand is found (saying what was seen), or when ``near`` is
+    outside the image, on no surface, or on nothing of a hand's size.
     """
     p = params or SegmentationParams()
     intr = frame.intrinsics
-    depth = frame.depth
-    coarse = _Coarse(depth, intr, p)
+    point = None if near is None else _near(frame, near, p)
+    coarse = _Coarse(frame.depth, intr, p)
     candidates = coarse.candidates(p)
-    candidates = candidates[: p.max_candidates]
-    # no candidate can score more than its nearest point with the best rank
-    bounds = [2 * p.rank_bonus_mm - coarse.nearest(k) for k in candidates]
-    tried, best, cut_parts = [], None, {}
-    for limb, bound in zip(candidates, bounds, strict=True):
-        if best is not None and bound <= best[0]:
-            continue
+    if point is None:
+        candidates = candidates[: p.max_candidates]
+    else:  # the limb at the point first; none there: the limbs nearest to it
+        candidates.sort(key=lambda k: coarse.distance(k, point, intr))
+        candidates = candidates[:1]
+    tried, tries, cut_parts = [], [], {}
+    for limb in candidates:
         for reverse in (False, True):
             found, info = _find_hand(coarse, limb, intr, p, reverse)
             if "rejected" in info and np.isfinite(found[5]) and info["hand_area_mm2"] > 0:
@@ -577,18 +669,82 @@ def segment_hand(frame: DepthFrame, params: SegmentationParams | None = None) ->
                 if "rejected" in info:
                     cut_parts[limb] = found[:2]  # an arm whose hand part alone is too small
             tried.append({"limb_depth_mm": round(coarse.limb_depth[limb]), **info})
-            if "rejected" not in info and (best is None or info["score"] > best[0]):
-                best = (info["score"], found, info)
-            if "rejected" not in info and info["cut"].startswith("narrowing"):
-                break  # cut at a wrist: the usual case, and the other way round rarely is
-    if best is not None:
-        found = _with_small_pieces(coarse, best[1], intr, p, cut_parts)
-        return _refine(frame, coarse, found, p, {**best[2], "candidates": tried})
-    raise SegmentationError(
-        f"no hand found in frame {frame.index}: {coarse.n_surfaces} surfaces, "
-        f"{len(candidates)} limb(s) of at least {p.min_hand_area_mm2:g} mm^2 thinner than "
-        f"{2 * p.body_half_width_mm:g} mm within {p.min_depth_mm:g}-{p.max_depth_mm:g} mm"
-        + (f"; tried: {tried}" if tried else "")
+            if point is not None and len(found[2]):
+                # pointed at: the try whose hand part holds the point wins, whatever its score
+                gap = float(np.linalg.norm(found[2] - point, axis=1).min())
+                info = {k: v for k, v in info.items() if k != "rejected"}
+                info["score"] = -gap
+            if "rejected" not in info:
+                tries.append((info["score"], found, info))
+    best: dict[int, tuple] = {}
+    for score, found, info in tries:  # the best try of each limb
+        if info["limb"] not in best or score > best[info["limb"]][0]:
+            best[info["limb"]] = (score, found, info)
+    ranked = sorted(best.values(), key=lambda t: -t[0])[: p.max_hands]
+    hands = []
+    for _, found, info in ranked:
+        found = _with_small_pieces(coarse, found, intr, p, cut_parts)
+        try:
+            hands.append(_refine(frame, coarse, found, p, {**info, "candidates": tried}))
+        except SegmentationError:
+            continue
+    if not hands:
+        raise SegmentationError(_nothing_seen(frame, coarse, tried, p, near))
+    return hands
+
+
+def segment_hand(
+    frame: DepthFrame,
+    params: SegmentationParams | None = None,
+    near: tuple[float, float] | None = None,
+) -> HandSegment:
+    """The best hand in a full depth frame (or the one at ``near`` = (u, v)), cut at the wrist.
+
+    Raises :class:`SegmentationError` when there is none; the message says what was seen.
+    """
+    return segment_hands(frame, params, near)[0]
+
+
+def _near(frame: DepthFrame, near: tuple[float, float], p: SegmentationParams) -> np.ndarray:
+    """The camera-frame point at pixel ``near`` (u, v), or a SegmentationError saying why not."""
+    u, v = (int(round(float(c))) for c in near)
+    h, w = frame.depth.shape
+    if not (0 <= u < w and 0 <= v < h):
+        raise SegmentationError(f"the point ({u}, {v}) is outside the {w}x{h} image")
+    window = frame.depth[max(v - 2, 0) : v + 3, max(u - 2, 0) : u + 3]
+    ok = window[(window > p.min_depth_mm) & (window < p.max_depth_mm)]
+    if ok.size == 0:
+        raise SegmentationError(
+            f"the point ({u}, {v}) is on no surface: the sensor has no reading there (between "
+            f"{p.min_depth_mm:g} and {p.max_depth_mm:g} mm); point at the hand itself"
+        )
+    z = float(np.median(ok))
+    intr = frame.intrinsics
+    return np.array([(u - intr.cx) * z / intr.fx, (v - intr.cy) * z / intr.fy, z])
+
+
+def _nothing_seen(frame, coarse: _Coarse, tried: list, p, near) -> str:
+    """What the frame showed, for the error of a frame without a hand."""
+    where = f"frame {frame.index}" + ("" if near is None else f" near the point {tuple(near)}")
+    valid = (coarse.d > p.min_depth_mm) & (coarse.d < p.max_depth_mm)
+    if not valid.any():
+        return (
+            f"no hand found in {where}: no depth reading between {p.min_depth_mm:g} and "
+            f"{p.max_depth_mm:g} mm"
+        )
+    n = int(valid.sum())
+    shares = {
+        "bodies, walls and tables (thicker than a hand)": coarse.body.sum() / n,
+        "arms": (coarse.cls == ARM).sum() / n,
+        "objects": (coarse.cls == OBJECT).sum() / n,
+        "hand-like": (coarse.cls == HAND).sum() / n,
+    }
+    seen = ", ".join(f"{name} {100 * v:.0f} %" for name, v in shares.items())
+    reasons = sorted({t.get("rejected", "") for t in tried} - {""})
+    return (
+        f"no hand found in {where}: of the pixels between {p.min_depth_mm:g} and "
+        f"{p.max_depth_mm:g} mm, {seen}; {len(coarse.candidates(p))} limb(s) of a hand's size"
+        + (f", rejected: {'; '.join(reasons)}" if reasons else "")
     )
 
 
@@ -621,6 +777,15 @@ def _refine(frame: DepthFrame, coarse: _Coarse, found, p: SegmentationParams, in
     crop[a0 - v0 : a1 - v0, b0 - u0 : b1 - u0] = frame.depth[a0:a1, b0:b1]
     cells = crop.reshape(nr, s, nc, s)
     cand = (cells >= lo[:, None, :, None]) & (cells <= hi[:, None, :, None])
+    # not in the cells of other things: an object or a body the forest saw there (a bottle at
+    # the fingers' depth)
+    cls = np.zeros((nr, nc), dtype=np.uint8)
+    ra0, ra1 = max(r0, 0), min(r0 + nr, coarse.d.shape[0])
+    ca0, ca1 = max(c0, 0), min(c0 + nc, coarse.d.shape[1])
+    cls[ra0 - r0 : ra1 - r0, ca0 - c0 : ca1 - c0] = coarse.cls[ra0:ra1, ca0:ca1]
+    other = (cls == OBJECT) | (cls == BODY)
+    other[vv - r0, uu - c0] = False
+    cand &= ~other[:, None, :, None]
     cv, cu = np.nonzero(cand.reshape(nr * s, nc * s))
     # world coordinates, and the cut tested there (the camera-to-world flip keeps dot products)
     zc = crop[cv, cu].astype(float)

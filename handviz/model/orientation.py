@@ -31,7 +31,9 @@ def _wrapped(angles: np.ndarray) -> np.ndarray:
     return _LO + np.mod(np.asarray(angles, dtype=float) - _LO, 360.0)
 
 
-def _exact(rotation: Rotation) -> np.ndarray | None:
+def exact_palm_angles(rotation: Rotation) -> np.ndarray | None:
+    """The angles (yaw, pitch, roll) inside the ranges that give ``rotation`` exactly, or
+    None where it is not reachable."""
     roll, yaw, pitch = rotation.as_euler("zxy", degrees=True)
     # the z-x-y decomposition has two solutions (yaw, pitch, roll) and
     # (180 - yaw, pitch + 180, roll + 180); either may be the one inside the ranges
@@ -48,7 +50,7 @@ def palm_angles(rotation: Rotation | np.ndarray) -> tuple[np.ndarray, float]:
     degrees between the two (0 where the orientation is reachable)."""
     if not isinstance(rotation, Rotation):
         rotation = Rotation.from_matrix(np.asarray(rotation, dtype=float))
-    exact = _exact(rotation)
+    exact = exact_palm_angles(rotation)
     if exact is not None:
         return exact, 0.0
 

@@ -7,7 +7,7 @@ this pipeline on many processes or machines, ``handviz fit`` from the command li
     from handviz.pipeline import fit_depth_frame, fit_recording, write_fit_file
 """
 
-from handviz.pipeline.frame import fit_depth_frame, segmented_depth
+from handviz.pipeline.frame import fit_depth_frame, fit_segment, hand_pixel, segmented_depth
 from handviz.pipeline.recording import (
     FILE_VERSION,
     FrameFit,
@@ -24,6 +24,8 @@ __all__ = [
     "fit_depth_frame",
     "fit_frames",
     "fit_recording",
+    "fit_segment",
+    "hand_pixel",
     "ground_truth",
     "segmented_depth",
     "summarize",

@@ -29,13 +29,32 @@ def fit_depth_frame(
     model: HandModel,
     tracker: Tracker | None,
     settings: FitSettings | None = None,
+    near: tuple[float, float] | None = None,
 ) -> FitResult:
     """Segment one depth frame and fit it: by the tracker when tracking, else from no pose.
 
-    Raises FitError or SegmentationError when the frame holds no hand to fit.
+    ``near`` (u, v): the pixel where the hand is (the user pointed at it); the segmentation
+    takes the hand there. Raises FitError or SegmentationError when the frame holds no hand to
+    fit (or none at ``near``).
     """
-    segment = segment_hand(frame)
+    return fit_segment(frame, segment_hand(frame, near=near), model, tracker, settings)
+
+
+def fit_segment(
+    frame: DepthFrame,
+    segment: HandSegment,
+    model: HandModel,
+    tracker: Tracker | None,
+    settings: FitSettings | None = None,
+) -> FitResult:
+    """Fit a frame's segmented hand: by the tracker when tracking, else from no pose."""
     depth = segmented_depth(segment, frame.intrinsics)
     if tracker is not None:
         return tracker.update(segment.points, depth)
     return fit_frame(segment.points, model, depth=depth, settings=settings)
+
+
+def hand_pixel(segment: HandSegment, intrinsics) -> tuple[float, float]:
+    """The pixel (u, v) of a segmented hand's centre: where to look for it in the next frame."""
+    x, y, z = segment.points.mean(axis=0)
+    return (intrinsics.fx * x / -z + intrinsics.cx, intrinsics.fy * -y / -z + intrinsics.cy)

@@ -20,12 +20,12 @@ import numpy as np
 import orjson
 
 from handviz.depth.recordings import open_recording
-from handviz.depth.segmentation import SegmentationError
+from handviz.depth.segmentation import SegmentationError, segment_hand
 from handviz.files import write_atomic
 from handviz.fitting import FitError, FitResult, FitSettings, Tracker
 from handviz.model import HandModel
 from handviz.model.fingers import FINGERTIPS, JOINT_NAMES
-from handviz.pipeline.frame import fit_depth_frame
+from handviz.pipeline.frame import fit_segment, hand_pixel
 
 FILE_VERSION = 1
 #: the fingertips' rows in a (20, 3) joint array
@@ -72,15 +72,22 @@ def fit_frames(
     tracker: Tracker | None,
     settings: FitSettings,
     progress: Callable[[int], None] | None = None,
+    hand_at: tuple[float, float] | None = None,
 ) -> list[FrameFit]:
     """Fit the frames ``indices`` of a recording in order: by ``tracker`` when given (each
     frame from the previous fit), else each from no pose. ``progress(done)`` after each frame.
-    Where the recording has ground truth, each fit's joint errors are measured against it."""
+    Where the recording has ground truth, each fit's joint errors are measured against it.
+    ``hand_at`` (u, v): the pixel of the hand in the first frame (the user pointed at it);
+    each later frame looks for the hand where the previous one found it."""
     out: list[FrameFit] = []
+    near = hand_at
     for done, index in enumerate(indices, start=1):
         frame = recording[index]
         try:
-            result = fit_depth_frame(frame, model, tracker, settings)
+            segment = segment_hand(frame, near=near)
+            if hand_at is not None:
+                near = hand_pixel(segment, frame.intrinsics)
+            result = fit_segment(frame, segment, model, tracker, settings)
         except (FitError, SegmentationError) as exc:  # no hand in this frame
             out.append(FrameFit(index, error=str(exc)))
         else:
@@ -104,6 +111,7 @@ def fit_recording(
     model: HandModel | None = None,
     max_frames: int | None = None,
     sensor: str | None = None,
+    hand_at: tuple[float, float] | None = None,
 ) -> dict:
     """Fit every frame of a recording; returns the content of its fit file.
 
@@ -111,6 +119,7 @@ def fit_recording(
     otherwise every frame is searched on its own, from no initial pose. ``calibrate``: calibrate
     the hand's scale on the first frame. ``progress(done, total)`` is called after each frame.
     ``sensor`` names the camera of an image folder without ``intrinsics.json`` (e.g. "sr305").
+    ``hand_at`` (u, v): where the hand is in the first frame (see :func:`fit_frames`).
     """
     settings = settings or FitSettings()
     model = model or HandModel()
@@ -119,7 +128,7 @@ def fit_recording(
     tracker = Tracker(model, settings, calibrate=calibrate) if track else None
     started = time.perf_counter()
     report = None if progress is None else (lambda done: progress(done, total))
-    frames = fit_frames(recording, range(total), model, tracker, settings, report)
+    frames = fit_frames(recording, range(total), model, tracker, settings, report, hand_at)
     return file_content(path, frames, track, calibrate, settings, started)
 
 

@@ -83,3 +83,18 @@ def test_record_errors(tmp_path, monkeypatch, capsys):
     with pytest.raises(SystemExit):
         main(["record", "kinect", "--intrinsics", "1,2,3", "--out", str(tmp_path / "k.npz")])
     assert not list(tmp_path.iterdir())
+
+
+def test_synth_random_scenes_writes_labels_and_what_each_frame_shows(tmp_path, capsys):
+    out = tmp_path / "scenes.npz"
+    argv = ["synth", "--scene", "random", "--frames", "3", "--seed", "2", "--sensor", "sr305"]
+    assert main([*argv, "--out", str(out)]) == 0
+    assert "random scenes" in capsys.readouterr().out
+    rec = open_recording(out)
+    assert rec.intrinsics == SR305 and rec.labels.shape == (3, 480, 640)
+    assert rec.theta.shape == (3, 21)
+    kinds = [f["kind"] for f in rec.meta["frames"]]
+    assert len(kinds) == 3 and all(f["side"] in ("right", "left") for f in rec.meta["frames"])
+    assert (rec.labels == 1).any(axis=(1, 2)).all()  # a hand in every frame
+    assert main(["synth", "--scene", "random", "--sensor", "webcam", "--out", str(out)]) == 2
+    assert "unknown --sensor 'webcam'" in capsys.readouterr().err

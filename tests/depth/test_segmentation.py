@@ -282,3 +282,60 @@ def test_the_torso_behind_the_hand_is_not_taken_for_a_curled_finger(model, k):
     batch = PoseBatch.compute(model_data(model), rec.theta[k][None])
     far = np.abs(nearest_distance(batch, seg.points)[0]) > 20.0
     assert far.mean() < 0.02
+
+
+def _two_arms_scene():
+    from handviz.depth.scenes import random_scene
+
+    for seed in range(40):
+        scene = random_scene(np.random.default_rng([seed, 21]), kind="two_arms")
+        other = (scene.labels == HAND) & ~scene.target & (scene.depth > 0)
+        if other.sum() > 400 and (scene.target & (scene.depth > 0)).sum() > 400:
+            return scene, other
+    raise AssertionError("no two-arms scene with both hands in view")
+
+
+def test_segment_hands_finds_every_hand_best_first():
+    from handviz.depth.segmentation import segment_hands
+
+    scene, other = _two_arms_scene()
+    hands = segment_hands(scene.frame())
+    assert len(hands) >= 2
+    target = scene.target & (scene.depth > 0)
+    covers = [((h.mask & target).sum(), (h.mask & other).sum()) for h in hands]
+    # the posed hand (the nearer) first, the other hand among the rest
+    assert covers[0][0] > 0.8 * target.sum() and covers[0][1] == 0
+    assert any(o > 0.8 * other.sum() for _, o in covers[1:])
+    np.testing.assert_array_equal(segment_hand(scene.frame()).mask, hands[0].mask)
+
+
+def test_pointing_at_a_hand_takes_that_hand():
+    scene, other = _two_arms_scene()
+    rows, cols = np.nonzero(other)
+    k = np.argmin((rows - rows.mean()) ** 2 + (cols - cols.mean()) ** 2)  # a pixel on it
+    seg = segment_hand(scene.frame(), near=(cols[k], rows[k]))
+    assert (seg.mask & other).sum() > 0.8 * other.sum()
+    assert (seg.mask & scene.target).sum() == 0
+
+
+def test_a_point_on_no_surface_or_outside_the_image_is_a_clear_message():
+    scene, _ = _two_arms_scene()
+    frame = scene.frame()
+    rows, cols = np.nonzero(frame.depth == 0)
+    assert len(rows)
+    hole = None
+    for r, c in zip(rows, cols, strict=True):  # a pixel whose neighbourhood has no reading
+        if not frame.depth[max(r - 2, 0) : r + 3, max(c - 2, 0) : c + 3].any():
+            hole = (c, r)
+            break
+    assert hole is not None
+    with pytest.raises(SegmentationError, match=r"is on no surface: the sensor has no reading"):
+        segment_hand(frame, near=hole)
+    with pytest.raises(SegmentationError, match="outside the 640x480 image"):
+        segment_hand(frame, near=(700, 10))
+
+
+def test_no_hand_says_what_was_seen():
+    wall = DepthFrame(np.full(KINECT_V1.shape, 1200.0, np.float32), KINECT_V1, index=3)
+    with pytest.raises(SegmentationError, match="bodies, walls and tables .* 100 %"):
+        segment_hand(wall)

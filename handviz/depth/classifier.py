@@ -1,0 +1,175 @@
+"""A per-pixel classifier of depth images: hand, arm, body, object or background.
+
+A random forest on depth-comparison features (Shotton et al. 2011; Keskin et al. 2012 for
+hands): at pixel p of depth z, feature f compares the depth at two offsets ``a`` and ``b``,
+given in mm and scaled by 1/z into pixels, so a feature means the same thing at any distance:
+``d(p + a f/z) - d(p + b f/z)`` (b = 0 for many: the depth relative to p's own). A probe that
+leaves the image or meets no reading reads as far behind. Each tree asks a few of them on the
+way to a leaf that holds the share of each class among the training pixels that reached it.
+
+It is trained on the renderer's own labelled scenes (:mod:`handviz.depth.scenes`) by
+``scripts/train_pixel_forest.py``, which writes the file this module loads
+(``handviz/depth/data/pixel_forest.npz``; a few MB). Inference is a compiled loop over the
+pixels asked for (numba), so a segmentation can classify a coarse grid of a frame in a few
+milliseconds. Training needs scikit-learn; using the forest does not.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numba
+import numpy as np
+
+#: where the trained forest lives (in the package)
+FOREST_FILE = Path(__file__).with_name("data") / "pixel_forest.npz"
+#: a probe outside the image or on a pixel without reading is this far behind the centre (mm)
+FAR_MM = np.float32(1000.0)
+#: features are clipped to +-this (mm): beyond it only the sign matters
+CLIP_MM = np.float32(400.0)
+
+
+@numba.njit(cache=True, inline="always")
+def _probe(depth, row, col, z):
+    if row < 0 or col < 0 or row >= depth.shape[0] or col >= depth.shape[1]:
+        return z + FAR_MM
+    v = depth[row, col]
+    return z + FAR_MM if v <= 0 else v
+
+
+@numba.njit(cache=True, inline="always")
+def _feature(depth, row, col, z, sx, sy, off):
+    a = _probe(depth, row + int(round(off[1] * sy)), col + int(round(off[0] * sx)), z)
+    b = _probe(depth, row + int(round(off[3] * sy)), col + int(round(off[2] * sx)), z)
+    return min(max(a - b, -CLIP_MM), CLIP_MM)
+
+
+@numba.njit(cache=True, nogil=True)
+def feature_loop(depth, rows, cols, fx, fy, offsets, out):
+    """Every feature (F) of every pixel asked (N): out (N, F). For training."""
+    for i in range(rows.shape[0]):
+        r, c = rows[i], cols[i]
+        z = depth[r, c]
+        sx, sy = fx / z, fy / z
+        for f in range(offsets.shape[0]):
+            out[i, f] = _feature(depth, r, c, z, sx, sy, offsets[f])
+
+
+@numba.njit(cache=True, nogil=True)
+def forest_loop(depth, rows, cols, fx, fy, offsets, feature, threshold, left, right, value,
+                roots, out):  # fmt: skip
+    """Class shares (N, C) of the pixels asked, averaged over the trees."""
+    n_trees = roots.shape[0]
+    n_classes = value.shape[1]
+    for i in range(rows.shape[0]):
+        r, c = rows[i], cols[i]
+        z = depth[r, c]
+        sx, sy = fx / z, fy / z
+        for k in range(n_classes):
+            out[i, k] = 0.0
+        for t in range(n_trees):
+            node = roots[t]
+            while feature[node] >= 0:
+                v = _feature(depth, r, c, z, sx, sy, offsets[feature[node]])
+                node = left[node] if v <= threshold[node] else right[node]
+            for k in range(n_classes):
+                out[i, k] += value[node, k]
+        for k in range(n_classes):
+            out[i, k] /= n_trees
+
+
+@dataclass(frozen=True)
+class PixelForest:
+    """A trained forest: feature offsets and the trees, flattened (children as node indices,
+    ``feature`` -1 at a leaf), and the class names of ``value``'s columns."""
+
+    offsets: np.ndarray  # (F, 4) float32: a (x, y) and b (x, y) in mm
+    feature: np.ndarray  # (nodes,) int32
+    threshold: np.ndarray  # (nodes,) float32
+    left: np.ndarray  # (nodes,) int32
+    right: np.ndarray  # (nodes,) int32
+    value: np.ndarray  # (nodes, C) float32: class shares at the leaves
+    roots: np.ndarray  # (trees,) int32
+    classes: tuple[str, ...]
+    card: str = ""  # how it was made (the training script's summary)
+
+    def predict(
+        self, depth: np.ndarray, rows: np.ndarray, cols: np.ndarray, fx: float, fy: float
+    ) -> np.ndarray:
+        """Class shares (N, C) at pixels (rows, cols) of a depth image (mm, 0 = no reading)
+        whose focal lengths are fx, fy (pixels of this image). Every pixel asked must have a
+        reading."""
+        depth = np.ascontiguousarray(depth, dtype=np.float32)
+        rows = np.ascontiguousarray(rows, dtype=np.int64)
+        cols = np.ascontiguousarray(cols, dtype=np.int64)
+        out = np.empty((len(rows), len(self.classes)), dtype=np.float32)
+        forest_loop(depth, rows, cols, float(fx), float(fy), self.offsets, self.feature,
+                    self.threshold, self.left, self.right, self.value, self.roots, out)  # fmt: skip
+        return out
+
+    def save(self, path: str | Path) -> Path:
+        from handviz.files import write_atomic
+
+        arrays = {
+            name: getattr(self, name)
+            for name in ("offsets", "feature", "threshold", "left", "right", "value", "roots")
+        }
+        arrays["classes"] = np.array(self.classes)
+        arrays["card"] = np.array(self.card)
+        return write_atomic(path, lambda fh: np.savez_compressed(fh, **arrays))
+
+    @classmethod
+    def load(cls, path: str | Path) -> PixelForest:
+        with np.load(path, allow_pickle=False) as z:
+            return cls(
+                offsets=z["offsets"].astype(np.float32),
+                feature=z["feature"].astype(np.int32),
+                threshold=z["threshold"].astype(np.float32),
+                left=z["left"].astype(np.int32),
+                right=z["right"].astype(np.int32),
+                value=z["value"].astype(np.float32),
+                roots=z["roots"].astype(np.int32),
+                classes=tuple(str(c) for c in z["classes"]),
+                card=str(z["card"]),
+            )
+
+
+#: the coarse grid is about this many pixels wide (every round(width / COARSE_WIDTH)-th pixel)
+COARSE_WIDTH = 160
+
+
+def coarse_stride(width: int) -> int:
+    """The stride of the coarse grid the forest reads for an image ``width`` pixels wide."""
+    return max(1, round(width / COARSE_WIDTH))
+
+
+def coarse_grid(depth: np.ndarray, intrinsics, *more: np.ndarray, stride: int | None = None):
+    """The coarse grid of a depth image as the forest reads it: every stride-th pixel (depth
+    float32 mm), the intrinsics of that grid, and the same pixels of any further images."""
+    s = stride or coarse_stride(intrinsics.width)
+    grid = np.ascontiguousarray(depth[::s, ::s], dtype=np.float32)
+    return (grid, *(m[::s, ::s] for m in more), intrinsics.subsampled(s))
+
+
+@lru_cache(maxsize=1)
+def pixel_forest() -> PixelForest:
+    """The forest that ships with the package (loaded once)."""
+    if not FOREST_FILE.is_file():
+        raise FileNotFoundError(
+            f"the pixel classifier {FOREST_FILE} is missing; "
+            "make it with: python scripts/train_pixel_forest.py"
+        )
+    return PixelForest.load(FOREST_FILE)
+
+
+def features(
+    depth: np.ndarray, rows: np.ndarray, cols: np.ndarray, fx: float, fy: float, offsets
+) -> np.ndarray:
+    """Every feature of the pixels asked (N, F), for training."""
+    depth = np.ascontiguousarray(depth, dtype=np.float32)
+    out = np.empty((len(rows), len(offsets)), dtype=np.float32)
+    feature_loop(depth, np.asarray(rows, np.int64), np.asarray(cols, np.int64), float(fx),
+                 float(fy), np.ascontiguousarray(offsets, np.float32), out)  # fmt: skip
+    return out

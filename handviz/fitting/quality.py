@@ -1,0 +1,245 @@
+"""How far to trust a fit: measures of agreement between the fitted model and the whole frame,
+and a verdict (ok, doubtful, failed) with its reason in words.
+
+A small residual says the model sits on the points it was given; it does not say that those
+were the hand, nor that the hand is all there. A fit on the wrong end of an arm, or on a bowl,
+can have a residual of 2 mm. What tells them apart is what the model and the frame show
+together, measured in the segmented depth image (:class:`~handviz.fitting.observation.
+ImageEvidence`, with the whole frame's depth around the hand):
+
+- ``model_on_data``: the share of the model's silhouette that lies on the observed hand;
+- ``data_on_model``: the share of the observed hand the model's silhouette covers;
+- ``free_space``: the share of the model's visible surface where the sensor saw through it
+  (a surface farther than the model by more than a margin);
+- ``past_tips``: the share of probes just beyond the outstretched fingertips that land on a
+  surface at the fingertip's depth (data continuing past the fingers: the sign of a hand fitted
+  to the end of a forearm, fingers along the arm);
+- ``explained``: the share of the hand's points within ``explained_mm`` of the model.
+
+The verdict's thresholds (:class:`QualitySettings`) were set on a development set of random
+scenes (``benchmarks/scenes.py --seed 11``, not the benchmark's own seed).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+from scipy import ndimage
+
+from handviz.fitting.observation import ImageEvidence
+from handviz.model.fingers import FINGER_TABLE, JOINT_NAMES, SEGMENT_NAMES
+from handviz.model.jacobians import ModelData, PoseBatch
+
+VERDICTS = ("ok", "doubtful", "failed")
+_SQUARE = np.ones((3, 3), dtype=bool)
+
+
+@dataclass(frozen=True)
+class QualitySettings:
+    """The verdict's thresholds and the measures' own scales."""
+
+    #: a model point this much nearer than what the sensor saw there is in free space (mm)
+    free_space_margin_mm: float = 25.0
+    #: hand points within this of the model are explained (mm)
+    explained_mm: float = 10.0
+    #: probes beyond each outstretched fingertip (mm along the finger), and how near in depth a
+    #: surface must be to count as the data continuing (mm)
+    tip_probes_mm: tuple[float, ...] = (20.0, 35.0, 50.0)
+    tip_depth_mm: float = 25.0
+    #: spacing of the model's surface samples that draw its silhouette (mm)
+    sample_mm: float = 3.0
+    # doubtful below / above these
+    min_model_on_data: float = 0.75
+    min_data_on_model: float = 0.7
+    max_free_space: float = 0.15
+    max_past_tips: float = 0.5
+    min_explained: float = 0.8
+    # failed below / above these
+    fail_model_on_data: float = 0.45
+    fail_data_on_model: float = 0.4
+    fail_explained: float = 0.5
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float) and not value >= 0:
+                raise ValueError(f"quality setting {f.name} must be >= 0, got {value}")
+
+
+@dataclass(frozen=True)
+class FitQuality:
+    """The measures (shares, 0 to 1), the verdict and its reason in words."""
+
+    model_on_data: float
+    data_on_model: float
+    free_space: float
+    past_tips: float
+    explained: float
+    verdict: str
+    reason: str
+
+    def as_dict(self) -> dict:
+        out = asdict(self)
+        for k, v in out.items():
+            if isinstance(v, float):
+                out[k] = round(v, 4)
+        return out
+
+
+_TIPS = [JOINT_NAMES.index(f.tip) for f in FINGER_TABLE]
+_DISTAL = [SEGMENT_NAMES.index(f.segment_names[-1]) for f in FINGER_TABLE]
+
+
+def _surface_samples(data: ModelData, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points (S, 3) on the primitives' surfaces in their own frames, and their primitive (S,):
+    a grid on every box face, rings along every cylinder, ``spacing`` apart. Cached."""
+    key = ("quality_samples", spacing)
+    if key in data.cache:
+        return data.cache[key]
+    prims = data.primitives
+    pts, idx = [], []
+    for k in range(len(prims.names)):
+        if prims.box[k]:
+            ext = prims.dims[k]
+            for axis in range(3):
+                u, w = [a for a in range(3) if a != axis]
+                gu = np.linspace(-ext[u] / 2, ext[u] / 2, max(int(ext[u] / spacing), 2))
+                gw = np.linspace(-ext[w] / 2, ext[w] / 2, max(int(ext[w] / spacing), 2))
+                grid = np.zeros((len(gu) * len(gw), 3))
+                grid[:, u] = np.repeat(gu, len(gw))
+                grid[:, w] = np.tile(gw, len(gu))
+                for side in (-1.0, 1.0):
+                    face = grid.copy()
+                    face[:, axis] = side * ext[axis] / 2
+                    pts.append(face)
+                    idx.append(np.full(len(face), k))
+        else:
+            radius, height = prims.dims[k, :2]
+            around = max(int(2 * np.pi * radius / spacing), 8)
+            along = max(int(height / spacing), 2)
+            phi = 2 * np.pi * np.arange(around) / around
+            z = np.linspace(-height / 2, height / 2, along)
+            ring = np.stack([radius * np.cos(phi), radius * np.sin(phi)], axis=1)
+            side = np.concatenate([np.repeat(ring[None], along, 0), np.broadcast_to(
+                z[:, None, None], (along, around, 1))], axis=2).reshape(-1, 3)  # fmt: skip
+            r = np.linspace(0, radius, max(int(radius / spacing), 2))[:, None]
+            disc = (r[:, None] * np.stack([np.cos(phi), np.sin(phi)], 1)[None]).reshape(-1, 2)
+            caps = [np.column_stack([disc, np.full(len(disc), s * height / 2)]) for s in (-1, 1)]
+            for part in [side, *caps]:
+                pts.append(part)
+                idx.append(np.full(len(part), k))
+    out = (np.concatenate(pts), np.concatenate(idx))
+    data.cache[key] = out
+    return out
+
+
+def model_depth(data: ModelData, theta: np.ndarray, image: ImageEvidence, spacing: float):
+    """The posed model drawn into the crop of ``image``: camera Z (mm) of its nearest surface at
+    each crop pixel, inf where the model is not (surface samples z-buffered, each filling the
+    pixel it falls in and its 3 x 3 neighbourhood, so that no gaps open between samples)."""
+    local, prim = _surface_samples(data, spacing)
+    batch = PoseBatch.compute(data, theta[None])
+    tf = batch.transforms[0][prim]  # (S, 4, 4)
+    world = np.einsum("sij,sj->si", tf[:, :3, :3], local) + tf[:, :3, 3]
+    z = -world[:, 2]
+    front = z > 1.0
+    world, z = world[front], z[front]
+    u = image.fx * world[:, 0] / z + image.cx - image.u0
+    v = image.fy * -world[:, 1] / z + image.cy - image.v0
+    h, w = image.mask.shape
+    col, row = np.floor(u + 0.5).astype(int), np.floor(v + 0.5).astype(int)
+    inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    out = np.full((h, w), np.inf)
+    np.minimum.at(out, (row[inside], col[inside]), z[inside])
+    # close the gaps between samples (a pixel between drawn ones takes their nearest depth)
+    filled = ndimage.minimum_filter(out, size=3, mode="constant", cval=np.inf)
+    closed = ndimage.binary_erosion(np.isfinite(filled), _SQUARE, border_value=1)
+    return np.where(np.isfinite(out) | closed, np.minimum(out, filled), np.inf)
+
+
+def measure_quality(
+    data: ModelData,
+    theta: np.ndarray,
+    image: ImageEvidence,
+    points: np.ndarray,
+    distances: np.ndarray,
+    settings: QualitySettings | None = None,
+) -> FitQuality:
+    """The quality of pose ``theta`` (checked, in range) fitted to a frame: its segmented image
+    (with the whole frame's depth where the caller had it) and the hand's points with their
+    distances (mm, absolute) to the model."""
+    s = settings or QualitySettings()
+    model = model_depth(data, theta, image, s.sample_mm)
+    drawn = np.isfinite(model)
+    hand = image.mask
+    # both ways with a pixel of tolerance: outlines that differ by a pixel agree
+    near_hand = ndimage.binary_dilation(hand, _SQUARE)
+    near_model = ndimage.binary_dilation(drawn, _SQUARE)
+    model_on_data = float((drawn & near_hand).sum()) / max(float(drawn.sum()), 1.0)
+    data_on_model = float((hand & near_model).sum()) / max(float(hand.sum()), 1.0)
+    seen = image.scene if image.scene is not None else np.where(hand, image.depth, 0.0)
+    # free space inside the model's outline (at the outline a pixel sees both)
+    inner = ndimage.binary_erosion(drawn, _SQUARE)
+    seen_there = np.where(inner, seen, 0.0)
+    through = inner & (seen_there > 0) & (seen_there > model + s.free_space_margin_mm)
+    free_space = float(through.sum()) / max(float((inner & (seen_there > 0)).sum()), 1.0)
+    past_tips = _past_tips(data, theta, image, model, seen, s)
+    explained = float((np.asarray(distances) <= s.explained_mm).mean()) if len(points) else 0.0
+    verdict, reason = _verdict(model_on_data, data_on_model, free_space, past_tips, explained, s)
+    return FitQuality(
+        model_on_data, data_on_model, free_space, past_tips, explained, verdict, reason
+    )
+
+
+def _past_tips(data, theta, image, model, seen, s: QualitySettings) -> float:
+    """The share of probes beyond the outstretched fingertips that land on a surface at the
+    fingertip's depth (probes on the model's own silhouette, a curled finger's over its palm,
+    do not count)."""
+    batch = PoseBatch.compute(data, theta[None])
+    joints = batch.joints()[0]
+    frames = batch.frames[0]
+    h, w = model.shape
+    hits = total = 0
+    for tip, seg in zip(_TIPS, _DISTAL, strict=True):
+        direction = frames[seg, :3, 1]  # a phalanx's rest axis is y
+        for along in s.tip_probes_mm:
+            p = joints[tip] + along * direction
+            z = -p[2]
+            if z <= 1.0:
+                continue
+            col = int(np.floor(image.fx * p[0] / z + image.cx - image.u0 + 0.5))
+            row = int(np.floor(image.fy * -p[1] / z + image.cy - image.v0 + 0.5))
+            if not (0 <= row < h and 0 <= col < w) or np.isfinite(model[row, col]):
+                continue
+            total += 1
+            hits += bool(seen[row, col] > 0 and abs(seen[row, col] - z) <= s.tip_depth_mm)
+    return hits / total if total else 0.0
+
+
+def _verdict(model_on_data, data_on_model, free_space, past_tips, explained, s) -> tuple:
+    failed, doubtful = [], []
+    if model_on_data < s.fail_model_on_data:
+        failed.append(f"{100 * (1 - model_on_data):.0f} % of the model lies off the hand")
+    elif model_on_data < s.min_model_on_data:
+        doubtful.append(f"{100 * (1 - model_on_data):.0f} % of the model lies off the hand")
+    if data_on_model < s.fail_data_on_model:
+        failed.append(f"the model covers only {100 * data_on_model:.0f} % of the hand")
+    elif data_on_model < s.min_data_on_model:
+        doubtful.append(f"the model covers {100 * data_on_model:.0f} % of the hand")
+    if explained < s.fail_explained:
+        failed.append(f"only {100 * explained:.0f} % of the points lie on the model")
+    elif explained < s.min_explained:
+        doubtful.append(f"{100 * explained:.0f} % of the points lie on the model")
+    if free_space > s.max_free_space:
+        doubtful.append(f"the sensor sees through {100 * free_space:.0f} % of the model")
+    if past_tips > s.max_past_tips:
+        doubtful.append(
+            f"the data continues past the fingertips ({100 * past_tips:.0f} % of the probes): "
+            "the hand may be fitted to the wrong end of the arm"
+        )
+    if failed:
+        return "failed", "; ".join(failed + doubtful)
+    if doubtful:
+        return "doubtful", "; ".join(doubtful)
+    return "ok", "the model and the frame agree"
