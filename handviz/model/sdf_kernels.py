@@ -1,11 +1,15 @@
 """Compiled nearest-surface queries: each point's signed distance to the posed model, the
 primitive that gives it and that surface's outward normal, for M poses in one loop.
 
-The formulas are :func:`handviz.model.sdf.box_sdf` and :func:`~handviz.model.sdf.cylinder_sdf`
-(the tests hold the two equal). Compiled by numba because fitting asks this for hundreds of
-poses at a time: in NumPy every point is measured against all 16 primitives through arrays of
-shape (M, 16, P, 3), a dozen passes over memory, where one loop keeps a point in registers.
-Imported on first use, like :mod:`handviz.model.fk_kernels`.
+A box of edges e: with q = |p| - e / 2, the distance is |max(q, 0)| outside and max(q) inside.
+A capped cylinder of radius r and height h along z: with d_rad = |p_xy| - r and
+d_ax = |p_z| - h / 2, it is |max((d_rad, d_ax), 0)| outside and max(d_rad, d_ax) inside. The
+gradient is the unit vector from the nearest surface point outside, the nearest face's normal
+inside (the tests hold both to meshes of the primitives and to finite differences).
+Compiled by numba because fitting asks this for hundreds of poses at a time: in NumPy every
+point is measured against all 16 primitives through arrays of shape (M, 16, P, 3), a dozen
+passes over memory, where one loop keeps a point in registers. Imported on first use, like
+:mod:`handviz.model.fk_kernels`.
 """
 
 from __future__ import annotations
