@@ -12,18 +12,15 @@ import time
 
 import numpy as np
 
-from handviz.fitting.frame import (
-    as_initial_pose,
-    build_energy,
-    global_search,
-    make_result,
-    model_data,
-    observe,
-)
-from handviz.fitting.results import FitResult
+from handviz.fitting.energies import build_energy
+from handviz.fitting.frame import as_initial_pose
+from handviz.fitting.observation import observe
+from handviz.fitting.results import FitResult, make_result
+from handviz.fitting.search import global_search
 from handviz.fitting.settings import FitSettings
 from handviz.fitting.solvers import gauss_newton
 from handviz.model import HandModel
+from handviz.model.jacobians import model_data
 from handviz.model.parameters import LOWER, UPPER
 
 _GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0

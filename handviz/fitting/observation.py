@@ -10,11 +10,15 @@ and that pixel's coordinates (one Euclidean distance transform per frame).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import ndimage
 
 from handviz.fitting.results import FitError
+
+if TYPE_CHECKING:
+    from handviz.fitting.settings import FitSettings
 
 #: pixels of margin kept around the hand's bounding box in the crop
 _CROP_MARGIN = 24
@@ -209,3 +213,36 @@ def check_points(points: object, min_points: int = 30) -> np.ndarray:
             f"the point cloud has {len(pts)} points; at least {min_points} are needed to fit a hand"
         )
     return pts
+
+
+def image_evidence(depth: object, stride: int = 1) -> ImageEvidence | None:
+    """The caller's segmented depth image as ImageEvidence (None stays None).
+
+    Accepts ImageEvidence itself, or an object with ``depth`` (H, W) camera Z in mm, ``mask``
+    (H, W) and ``intrinsics`` (``fx fy cx cy`` attributes or a 4-sequence), and optionally
+    ``scene`` (H, W), the whole frame's depth.
+    """
+    if depth is None or isinstance(depth, ImageEvidence):
+        return depth
+    try:
+        image, mask, intr = depth.depth, depth.mask, depth.intrinsics
+    except AttributeError:
+        raise FitError(
+            "depth must be a segmented depth image with .depth, .mask and .intrinsics, "
+            f"got {type(depth).__name__}"
+        ) from None
+    scene = getattr(depth, "scene", None)
+    return ImageEvidence.from_image(image, mask, intr, stride=stride, scene=scene)
+
+
+def observe(points: np.ndarray, depth: object, settings: FitSettings) -> Observation:
+    """The frame's points and its segmented depth image (if any) as the energies see them."""
+    return Observation.build(
+        points,
+        image_evidence(depth, settings.image_stride),
+        max_points=settings.max_points,
+        min_points=settings.min_points,
+        frame_points=settings.frame_points,
+        cloud_pixel_mm=settings.cloud_pixel_mm,
+        seed=settings.seed,
+    )

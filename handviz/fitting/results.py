@@ -1,13 +1,22 @@
-"""The result of fitting one frame, and the error for a frame that cannot be fitted."""
+"""What a fit comes to: the residuals of a pose, the failure check, the FitResult of a frame, and
+the error for a frame that cannot be fitted."""
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from handviz.fitting.energies.data_to_model import FOREARM_COST_MM, beyond_wrist, nearest_distance
 from handviz.model.geometry import JOINT_NAMES
-from handviz.model.parameters import PARAMETER_NAMES
+from handviz.model.jacobians import ModelData, PoseBatch
+from handviz.model.parameters import LOWER, PARAMETER_NAMES, UPPER
+
+if TYPE_CHECKING:
+    from handviz.fitting.observation import Observation
+    from handviz.fitting.settings import FitSettings
 
 
 class FitError(ValueError):
@@ -61,3 +70,74 @@ class FitResult:
             recovered=bool(self.recovered),
         )
         return out
+
+
+@dataclass(frozen=True)
+class Residuals:
+    """Distances of a frame's points to the fitted model, and which lie beyond the wrist."""
+
+    distance: np.ndarray  # (P,) mm, absolute
+    forearm: np.ndarray  # (P,) bool
+
+    @property
+    def hand(self) -> np.ndarray:
+        """The distances of the points on the hand side of the wrist (what is reported)."""
+        return self.distance[~self.forearm] if (~self.forearm).any() else self.distance
+
+    def for_checks(self) -> np.ndarray:
+        """Every point, those beyond the wrist counted at the forearm's cost: a wrong pose
+        cannot look good by putting points behind its wrist."""
+        return np.where(self.forearm, FOREARM_COST_MM, self.distance)
+
+
+def residual_stats(
+    data: ModelData, theta: np.ndarray, points: np.ndarray, wrist_cut_mm: float | None = None
+) -> Residuals:
+    """The distances of the points to the model in pose ``theta``."""
+    batch = PoseBatch.compute(data, theta[None])
+    dist = np.abs(nearest_distance(batch, points)[0])
+    if wrist_cut_mm is None:
+        return Residuals(dist, np.zeros(len(dist), bool))
+    return Residuals(dist, beyond_wrist(batch, points, wrist_cut_mm)[0])
+
+
+def is_failure(residuals: Residuals, settings: FitSettings) -> bool:
+    """A fit that explains the points badly: mean residual or share of far points too high."""
+    d = residuals.for_checks()
+    return bool(
+        d.mean() > settings.failure_residual_mm
+        or (d > settings.outlier_mm).mean() > settings.failure_outlier_share
+    )
+
+
+def make_result(
+    data: ModelData,
+    theta: np.ndarray,
+    obs: Observation,
+    settings: FitSettings,
+    *,
+    iterations: int,
+    started: float,
+    solver_converged: bool,
+    energy: float,
+    recovered: bool = False,
+    residuals: Residuals | None = None,
+) -> FitResult:
+    """The result of a fit; ``residuals`` of ``theta`` if already measured."""
+    theta = np.clip(theta, LOWER, UPPER)  # the solver keeps to the box; make it exact
+    res = residuals or residual_stats(data, theta, obs.points, settings.wrist_cut_mm)
+    dist = res.hand
+    joints = PoseBatch.compute(data, theta[None]).joints()[0]
+    return FitResult(
+        theta=theta,
+        joints=joints,
+        residual_mean_mm=float(dist.mean()),
+        residual_median_mm=float(np.median(dist)),
+        iterations=int(iterations),
+        time_ms=(time.perf_counter() - started) * 1e3,
+        converged=bool(solver_converged and not is_failure(res, settings)),
+        scale=data.scale,
+        recovered=recovered,
+        energy=float(energy),
+        extra={"forearm_points": int(res.forearm.sum())},
+    )

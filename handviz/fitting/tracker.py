@@ -15,20 +15,14 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from handviz.fitting.calibration import calibrate_scale
-from handviz.fitting.frame import (
-    build_energy,
-    finger_restarts,
-    global_search,
-    is_failure,
-    make_result,
-    model_data,
-    observe,
-    residual_stats,
-)
-from handviz.fitting.results import FitError, FitResult
+from handviz.fitting.energies import build_energy
+from handviz.fitting.observation import observe
+from handviz.fitting.results import FitError, FitResult, is_failure, make_result, residual_stats
+from handviz.fitting.search import finger_restarts, global_search
 from handviz.fitting.settings import FitSettings
 from handviz.fitting.solvers import gauss_newton
 from handviz.model import HandModel
+from handviz.model.jacobians import model_data
 from handviz.model.parameters import LOWER, UPPER, prepare_theta
 
 

@@ -274,8 +274,7 @@ def test_the_torso_behind_the_hand_is_not_taken_for_a_curled_finger(model, k):
     # in these frames of the demo recording the torso blob lies within a few cm behind the
     # hand: only pieces of a finger's size may join the hand from behind it
     from handviz.fitting.energies.data_to_model import nearest_distance
-    from handviz.fitting.frame import model_data
-    from handviz.model.jacobians import PoseBatch
+    from handviz.model.jacobians import PoseBatch, model_data
 
     rec = open_recording(Path(__file__).parents[2] / "demo_data" / "wrist_rotation.npz")
     seg = segment_hand(rec[k])

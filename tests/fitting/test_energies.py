@@ -7,10 +7,9 @@ import pytest
 
 from handviz.fitting.energies import Collision, DataToModel, Energy, ModelToData, Temporal
 from handviz.fitting.energies.robust import huber
-from handviz.fitting.frame import model_data
 from handviz.fitting.observation import ImageEvidence
 from handviz.fitting.results import FitError
-from handviz.model.jacobians import PoseBatch
+from handviz.model.jacobians import PoseBatch, model_data
 from tests.fitting.synthetic import KINECT, frame
 
 BASE = np.zeros(21)

@@ -161,7 +161,10 @@ def test_settings_are_checked():
 
 
 def test_finger_restarts_mend_several_fingers_in_one_pass(model):
-    from handviz.fitting.frame import build_energy, finger_restarts, model_data, observe
+    from handviz.fitting.energies import build_energy
+    from handviz.fitting.observation import observe
+    from handviz.fitting.search import finger_restarts
+    from handviz.model.jacobians import model_data
 
     pts, depth, mask = frame(model, POSE)
     settings = FitSettings()
@@ -180,7 +183,7 @@ def test_finger_restarts_mend_several_fingers_in_one_pass(model):
 def test_arm_orientations_point_the_fingers_along_the_arm():
     from scipy.spatial.transform import Rotation
 
-    from handviz.fitting.frame import arm_orientations
+    from handviz.fitting.search import arm_orientations
 
     rng = np.random.default_rng(3)
     for _ in range(5):

@@ -187,7 +187,7 @@ def test_the_fitting_process_gets_what_handviz_fit_gets(model):
 
     from handviz.depth import open_recording, segment_hand
     from handviz.fitting import fit_frame
-    from handviz.fitting.frame import image_evidence
+    from handviz.fitting.observation import image_evidence
     from handviz.pipeline import segmented_depth
     from handviz.viewer.fitproc import pack_depth, unpack_depth
     from handviz.viewer.fitting import ProcessFitRunner

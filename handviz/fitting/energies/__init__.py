@@ -9,6 +9,8 @@ of the squares of all of them (htrack's tracker/Energy pattern: one term a file,
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from handviz.fitting.energies.collision import Collision
@@ -19,7 +21,11 @@ from handviz.fitting.rows import Rows
 from handviz.model.jacobians import ModelData, PoseBatch
 from handviz.model.parameters import N_PARAMETERS
 
-__all__ = ["Collision", "DataToModel", "Energy", "ModelToData", "Temporal"]
+if TYPE_CHECKING:
+    from handviz.fitting.observation import Observation
+    from handviz.fitting.settings import FitSettings
+
+__all__ = ["Collision", "DataToModel", "Energy", "ModelToData", "Temporal", "build_energy"]
 
 
 class Energy:
@@ -63,3 +69,39 @@ class Energy:
         """Each term's share of the energy of one pose (for diagnostics)."""
         _, rows = self._rows(np.atleast_2d(theta), False)
         return {t.name: float((p.r**2).sum()) for t, p in zip(self.terms, rows, strict=True)}
+
+
+def build_energy(
+    data: ModelData,
+    obs: Observation,
+    settings: FitSettings,
+    previous: np.ndarray | None = None,
+    before: np.ndarray | None = None,
+    sample_stride: int = 1,
+    wrist_cut: bool = True,
+) -> Energy:
+    """The energy of a frame. ``wrist_cut=False`` keeps forearm points: the global search must,
+    or a wrong pose could hide the points it cannot explain behind its wrist."""
+    cut = settings.wrist_cut_mm if wrist_cut else None
+    terms = [DataToModel(obs.subset, settings.huber_mm, wrist_cut_mm=cut)]
+    if settings.model_to_data_weight > 0:
+        terms.append(
+            ModelToData(
+                data,
+                obs.image,
+                weight=settings.model_to_data_weight,
+                margin_mm=settings.free_space_margin_mm,
+                stride=sample_stride,
+            )
+        )
+    if settings.collision_weight > 0:
+        terms.append(Collision(data, settings.collision_weight, settings.collision_margin_mm))
+    if previous is not None and (
+        settings.temporal_pose_weight > 0 or settings.temporal_velocity_weight > 0
+    ):
+        terms.append(
+            Temporal(
+                previous, before, settings.temporal_pose_weight, settings.temporal_velocity_weight
+            )
+        )
+    return Energy(data, terms)

@@ -18,11 +18,15 @@ through a Huber loss so that far-off starts of the global search do not swamp th
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from handviz.fitting.observation import ImageEvidence
 from handviz.fitting.rows import Rows
 from handviz.model.jacobians import ModelData, PoseBatch
+
+if TYPE_CHECKING:
+    from handviz.fitting.observation import ImageEvidence
 
 #: spacing of the surface samples (mm)
 _SPACING = 11.0
