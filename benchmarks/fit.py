@@ -94,7 +94,7 @@ def track_synthetic(model: HandModel, motions: list[str], n_frames: int, seed: i
             if k:  # the first frame is a global search, not tracking
                 cpu_times.append(cpu)
                 wall_times.append(wall)
-                n_points.append(min(len(seg.points), settings.frame_points))
+                n_points.append(min(len(seg.points), settings.observation.frame_points))
             recoveries += result.recovered
         err = np.array(errs)
         all_err.append(err)

@@ -1,9 +1,9 @@
 """Calibration of the hand's uniform scale on one frame.
 
 The scale changes every primitive and every joint offset, so it is searched outside the solver:
-a golden-section search over ``settings.scale_range``, each scale refitted by Gauss-Newton from
-the best pose so far and judged by the energy (data-to-model and model-to-data together: a hand
-too large stands in free space, one too small leaves points unexplained).
+a golden-section search over ``FitSettings.calibration.scale_range``, each scale refitted by
+Gauss-Newton from the best pose so far and judged by the energy (data-to-model and model-to-data
+together: a hand too large stands in free space, one too small leaves points unexplained).
 """
 
 from __future__ import annotations
@@ -33,7 +33,6 @@ def calibrate_scale(
     depth: object = None,
     init: object = None,
     settings: FitSettings | None = None,
-    steps: int = 10,
 ) -> tuple[HandModel, FitResult]:
     """The model scaled to fit this frame best, and the fit at that scale.
 
@@ -57,18 +56,16 @@ def calibrate_scale(
         if factor not in cache:
             scaled = model.with_scale(base * factor)
             energy = build_energy(model_data(scaled), obs, settings)
-            res = gauss_newton(
-                energy, theta[None], LOWER, UPPER, settings.refine_iterations, settings.tolerance
-            )
+            res = gauss_newton(energy, theta[None], LOWER, UPPER, settings.least_squares)
             iterations += res.iterations
             cache[factor] = (float(res.costs[0]), res.thetas[0], bool(res.converged[0]))
         return cache[factor]
 
-    lo, hi = settings.scale_range
+    lo, hi = settings.calibration.scale_range
     a, b = hi - _GOLDEN * (hi - lo), lo + _GOLDEN * (hi - lo)
     if lo < 1.0 < hi:  # the pose found at the model's own scale seeds both sides
         theta = fitted(1.0)[1]
-    for _ in range(steps):
+    for _ in range(settings.calibration.steps):
         if fitted(a)[0] < fitted(b)[0]:
             hi, b = b, a
             a = hi - _GOLDEN * (hi - lo)

@@ -49,9 +49,7 @@ def fit_frame(
     if init is not None:
         theta0 = as_initial_pose(init)
         energy = build_energy(data, obs, settings)
-        res = gauss_newton(
-            energy, theta0[None], LOWER, UPPER, settings.refine_iterations, settings.tolerance
-        )
+        res = gauss_newton(energy, theta0[None], LOWER, UPPER, settings.least_squares)
         theta, cost, iters, conv = res.thetas[0], res.costs[0], res.iterations, res.converged[0]
     else:
         arm_axis = getattr(depth, "arm_axis", None)

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy import ndimage
 
+from handviz.fitting.knobs import Knobs
 from handviz.fitting.results import FitError
 
 if TYPE_CHECKING:
@@ -24,6 +25,29 @@ if TYPE_CHECKING:
 _CROP_MARGIN = 24
 #: ... with the whole frame's depth: wide enough for a palm the segmentation cut short
 SCENE_MARGIN = 48
+
+
+@dataclass(frozen=True)
+class ObservationSettings(Knobs):
+    """What of a frame the energies read."""
+
+    #: a frame's points are first thinned to at most this many (a seeded random subset); the
+    #: residuals reported are over these
+    frame_points: int = 2000
+    #: data-to-model uses at most this many of them (a seeded random subset)
+    max_points: int = 400
+    #: fewer points than this is no hand: a FitError
+    min_points: int = 30
+    #: the model-to-data term reads every image_stride-th pixel of a depth image
+    image_stride: int = 2
+    #: pixel size (mm) of the image built from a bare point cloud for the model-to-data term
+    cloud_pixel_mm: float = 4.0
+
+    def check(self) -> None:
+        if self.image_stride < 1:
+            self.fail("image_stride", f"must be at least 1, got {self.image_stride}")
+        if self.min_points < 4:
+            self.fail("min_points", f"must be at least 4, got {self.min_points}")
 
 
 @dataclass(frozen=True)
@@ -99,7 +123,7 @@ class ImageEvidence:
         )
 
     @classmethod
-    def from_points(cls, points: np.ndarray, pixel_mm: float = 4.0) -> ImageEvidence:
+    def from_points(cls, points: np.ndarray, pixel_mm: float) -> ImageEvidence:
         """A coarse virtual image of a point cloud: a pixel is about ``pixel_mm`` at its depth."""
         z_cam = -points[:, 2]
         if np.any(z_cam <= 0):
@@ -168,25 +192,23 @@ class Observation:
     def build(
         cls,
         points: np.ndarray,
-        image: ImageEvidence | None = None,
-        *,
-        max_points: int = 400,
-        min_points: int = 30,
-        frame_points: int | None = None,
-        cloud_pixel_mm: float = 4.0,
-        seed: int = 0,
+        image: ImageEvidence | None,
+        settings: ObservationSettings,
+        seed: int,
     ) -> Observation:
-        pts = check_points(points, min_points)
+        """The frame's points thinned (seeded), their subset, and ``image`` or one made from
+        the points."""
+        pts = check_points(points, settings.min_points)
         rng = np.random.default_rng(seed)
-        if frame_points is not None and len(pts) > frame_points:
-            pts = pts[np.sort(rng.choice(len(pts), frame_points, replace=False))]
-        if len(pts) > max_points:
-            pick = rng.choice(len(pts), max_points, replace=False)
+        if len(pts) > settings.frame_points:
+            pts = pts[np.sort(rng.choice(len(pts), settings.frame_points, replace=False))]
+        if len(pts) > settings.max_points:
+            pick = rng.choice(len(pts), settings.max_points, replace=False)
             subset = pts[np.sort(pick)]
         else:
             subset = pts
         if image is None:
-            image = ImageEvidence.from_points(pts, cloud_pixel_mm)
+            image = ImageEvidence.from_points(pts, settings.cloud_pixel_mm)
         return cls(pts, subset, image)
 
     @property
@@ -194,7 +216,7 @@ class Observation:
         return self.points.mean(axis=0)
 
 
-def check_points(points: object, min_points: int = 30) -> np.ndarray:
+def check_points(points: object, min_points: int) -> np.ndarray:
     """A (P, 3) float array of finite world points, or a FitError that says what is wrong."""
     try:
         pts = np.asarray(points, dtype=float)
@@ -215,7 +237,7 @@ def check_points(points: object, min_points: int = 30) -> np.ndarray:
     return pts
 
 
-def image_evidence(depth: object, stride: int = 1) -> ImageEvidence | None:
+def image_evidence(depth: object, stride: int) -> ImageEvidence | None:
     """The caller's segmented depth image as ImageEvidence (None stays None).
 
     Accepts ImageEvidence itself, or an object with ``depth`` (H, W) camera Z in mm, ``mask``
@@ -237,12 +259,5 @@ def image_evidence(depth: object, stride: int = 1) -> ImageEvidence | None:
 
 def observe(points: np.ndarray, depth: object, settings: FitSettings) -> Observation:
     """The frame's points and its segmented depth image (if any) as the energies see them."""
-    return Observation.build(
-        points,
-        image_evidence(depth, settings.image_stride),
-        max_points=settings.max_points,
-        min_points=settings.min_points,
-        frame_points=settings.frame_points,
-        cloud_pixel_mm=settings.cloud_pixel_mm,
-        seed=settings.seed,
-    )
+    image = image_evidence(depth, settings.observation.image_stride)
+    return Observation.build(points, image, settings.observation, settings.seed)

@@ -9,7 +9,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from handviz.fitting.energies.data_to_model import FOREARM_COST_MM, beyond_wrist, nearest_distance
+from handviz.fitting.energies.data_to_model import (
+    DataToModelSettings,
+    beyond_wrist,
+    nearest_distance,
+)
+from handviz.fitting.knobs import Knobs
 from handviz.model.geometry import JOINT_NAMES
 from handviz.model.jacobians import ModelData, PoseBatch
 from handviz.model.parameters import LOWER, PARAMETER_NAMES, UPPER
@@ -27,8 +32,11 @@ class FitError(ValueError):
 class FitResult:
     """One fitted frame: the pose (seed order, degrees and mm, inside the ranges) and its quality.
 
-    ``residual_*_mm`` are the absolute data-to-model distances of all the frame's points to the
-    fitted model; ``converged`` says the solver reached its tolerance and the fit passed the
+    ``residual_*_mm`` are the absolute distances to the fitted model of the frame's points as
+    the fit saw them: thinned to at most ``ObservationSettings.frame_points`` (a seeded subset),
+    those beyond the wrist left out (the forearm's, ``extra["forearm_points"]`` of them, as
+    data-to-model leaves them out). ``iterations`` counts the Gauss-Newton iterations performed,
+    over every stage; ``converged`` says the solver reached its tolerance and the fit passed the
     failure check; ``recovered`` that tracking lost the hand and found it again by global search.
     """
 
@@ -73,11 +81,24 @@ class FitResult:
 
 
 @dataclass(frozen=True)
+class FailureSettings(Knobs):
+    """When a fit explains its points badly (then it is not ``converged``; tracking searches)."""
+
+    #: the mean residual exceeds this (mm) ...
+    residual_mm: float = 9.0
+    #: ... or the share of points farther than outlier_mm from the model exceeds this
+    outlier_share: float = 0.25
+    outlier_mm: float = 15.0
+
+
+@dataclass(frozen=True)
 class Residuals:
     """Distances of a frame's points to the fitted model, and which lie beyond the wrist."""
 
     distance: np.ndarray  # (P,) mm, absolute
     forearm: np.ndarray  # (P,) bool
+    #: what a point beyond the wrist counts in the checks (mm)
+    forearm_cost_mm: float
 
     @property
     def hand(self) -> np.ndarray:
@@ -87,26 +108,26 @@ class Residuals:
     def for_checks(self) -> np.ndarray:
         """Every point, those beyond the wrist counted at the forearm's cost: a wrong pose
         cannot look good by putting points behind its wrist."""
-        return np.where(self.forearm, FOREARM_COST_MM, self.distance)
+        return np.where(self.forearm, self.forearm_cost_mm, self.distance)
 
 
 def residual_stats(
-    data: ModelData, theta: np.ndarray, points: np.ndarray, wrist_cut_mm: float | None = None
+    data: ModelData, theta: np.ndarray, points: np.ndarray, settings: DataToModelSettings
 ) -> Residuals:
-    """The distances of the points to the model in pose ``theta``."""
+    """The distances of the points to the model in pose ``theta``, the forearm's points told
+    apart as the data-to-model term tells them (``settings.wrist_cut_mm``)."""
     batch = PoseBatch.compute(data, theta[None])
     dist = np.abs(nearest_distance(batch, points)[0])
-    if wrist_cut_mm is None:
-        return Residuals(dist, np.zeros(len(dist), bool))
-    return Residuals(dist, beyond_wrist(batch, points, wrist_cut_mm)[0])
+    cut = settings.wrist_cut_mm
+    forearm = np.zeros(len(dist), bool) if cut is None else beyond_wrist(batch, points, cut)[0]
+    return Residuals(dist, forearm, settings.forearm_cost_mm)
 
 
-def is_failure(residuals: Residuals, settings: FitSettings) -> bool:
+def is_failure(residuals: Residuals, settings: FailureSettings) -> bool:
     """A fit that explains the points badly: mean residual or share of far points too high."""
     d = residuals.for_checks()
     return bool(
-        d.mean() > settings.failure_residual_mm
-        or (d > settings.outlier_mm).mean() > settings.failure_outlier_share
+        d.mean() > settings.residual_mm or (d > settings.outlier_mm).mean() > settings.outlier_share
     )
 
 
@@ -125,7 +146,7 @@ def make_result(
 ) -> FitResult:
     """The result of a fit; ``residuals`` of ``theta`` if already measured."""
     theta = np.clip(theta, LOWER, UPPER)  # the solver keeps to the box; make it exact
-    res = residuals or residual_stats(data, theta, obs.points, settings.wrist_cut_mm)
+    res = residuals or residual_stats(data, theta, obs.points, settings.data_to_model)
     dist = res.hand
     joints = PoseBatch.compute(data, theta[None]).joints()[0]
     return FitResult(
@@ -135,7 +156,7 @@ def make_result(
         residual_median_mm=float(np.median(dist)),
         iterations=int(iterations),
         time_ms=(time.perf_counter() - started) * 1e3,
-        converged=bool(solver_converged and not is_failure(res, settings)),
+        converged=bool(solver_converged and not is_failure(res, settings.failure)),
         scale=data.scale,
         recovered=recovered,
         energy=float(energy),

@@ -2,7 +2,8 @@
 
 Each frame is a few Gauss-Newton iterations from the previous pose, with the temporal term
 pulling towards the previous pose and its velocity. A fit that explains the points badly (mean
-residual or share of far points over the thresholds of :class:`FitSettings`) is a failure: the
+residual or share of far points over ``FitSettings.failure``, or a sudden jump of the mean
+residual, ``FitSettings.tracking``) is a failure: the
 global search runs, seeded with the previous pose too, and the better of the two is kept.
 A frame without a hand raises FitError and resets the tracker (the next frame searches anew).
 """
@@ -82,11 +83,12 @@ class Tracker:
         self._history = (self._history + [result.theta])[-2:]
         # the recent mean residual (all points, forearm at its cost), for the jump test
         mean = float(
-            residual_stats(model_data(self.model), result.theta, obs.points, s.wrist_cut_mm)
+            residual_stats(model_data(self.model), result.theta, obs.points, s.data_to_model)
             .for_checks()
             .mean()
         )
-        self._recent = mean if self._recent is None else 0.7 * self._recent + 0.3 * mean
+        w = s.tracking.recent_weight
+        self._recent = mean if self._recent is None else (1.0 - w) * self._recent + w * mean
         return result
 
     def _first(self, points, depth, obs, started) -> FitResult:
@@ -113,13 +115,16 @@ class Tracker:
         data = model_data(self.model)
         previous = self._history[-1]
         before = self._history[-2] if len(self._history) > 1 else None
-        energy = build_energy(data, obs, s, previous, before, sample_stride=2)
-        res = gauss_newton(energy, previous[None], LOWER, UPPER, s.track_iterations, s.tolerance)
+        t = s.tracking
+        energy = build_energy(data, obs, s, previous, before, sample_stride=t.sample_stride)
+        res = gauss_newton(
+            energy, previous[None], LOWER, UPPER, s.least_squares, iterations=t.iterations
+        )
         theta, cost, iters = res.thetas[0], float(res.costs[0]), res.iterations
         converged = bool(res.converged[0])
         recovered = False
-        dist = residual_stats(data, theta, obs.points, s.wrist_cut_mm)
-        if (dist.for_checks() > s.finger_check_mm).mean() > s.finger_check_share:
+        dist = residual_stats(data, theta, obs.points, s.data_to_model)
+        if (dist.for_checks() > t.finger_check_mm).mean() > t.finger_check_share:
             # points the model leaves far away: often a finger left curled where it opened (or
             # the reverse); try each finger afresh, a cheap partial recovery
             plain = build_energy(data, obs, s)
@@ -127,10 +132,10 @@ class Tracker:
             iters += more
             if plain.cost(fixed[None])[0] < plain.cost(theta[None])[0]:
                 theta = fixed
-                dist = residual_stats(data, theta, obs.points, s.wrist_cut_mm)
+                dist = residual_stats(data, theta, obs.points, s.data_to_model)
         mean = float(dist.hand.mean())
-        jumped = self._recent is not None and mean > max(s.failure_jump * self._recent, 4.0)
-        if jumped or is_failure(dist, s):
+        jumped = self._recent is not None and mean > max(t.jump * self._recent, t.jump_floor_mm)
+        if jumped or is_failure(dist, s.failure):
             # lost: search globally (without the pull to the poses that failed), keep the better
             plain = build_energy(data, obs, s)
             found, found_cost, more, found_conv = global_search(
@@ -139,7 +144,7 @@ class Tracker:
             iters += more
             # a clear improvement only: a hard frame (a fist seen end-on) is not a lost hand,
             # and an almost-as-good pose elsewhere is likelier a mirror image than the truth
-            if found_cost < s.recovery_gain * plain.cost(theta[None])[0]:
+            if found_cost < t.recovery_gain * plain.cost(theta[None])[0]:
                 theta, cost, converged, recovered = found, found_cost, found_conv, True
                 self.recoveries += 1
                 dist = None

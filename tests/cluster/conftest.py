@@ -14,7 +14,12 @@ from handviz.depth.synthetic import synthesize
 from handviz.fitting.settings import FitSettings
 
 #: a small global search, so that each chunk's first frame is quick
-LIGHT = FitSettings(particles=8, generations=3, starts=16, search_points=100, max_points=200)
+LIGHT = FitSettings().replace(
+    swarm={"particles": 8, "generations": 3},
+    hybrid={"rigid_keep": 16},
+    search={"search_points": 100},
+    observation={"max_points": 200},
+)
 FRAMES = 10
 CHUNK = {"chunk_frames": 5, "overlap": 2}
 

@@ -5,7 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handviz.fitting.energies import Collision, DataToModel, Energy, ModelToData, Temporal
+from handviz.fitting.energies import (
+    Collision,
+    CollisionSettings,
+    DataToModel,
+    DataToModelSettings,
+    Energy,
+    ModelToData,
+    ModelToDataSettings,
+    Temporal,
+    TemporalSettings,
+)
 from handviz.fitting.energies.robust import huber
 from handviz.fitting.observation import ImageEvidence
 from handviz.fitting.results import FitError
@@ -47,7 +57,7 @@ def test_data_to_model_jacobian(model, scene):
     pts, _ = scene
     data = model_data(model)
     sub = pts[:: max(len(pts) // 300, 1)] + np.random.default_rng(0).normal(size=(1, 3)) * 3
-    energy = Energy(data, [DataToModel(sub, huber_mm=4.0)])
+    energy = Energy(data, [DataToModel(sub, DataToModelSettings(huber_mm=4.0, wrist_cut_mm=None))])
     _check_jacobian(energy, BASE + 2.0, share=0.01)
 
 
@@ -67,21 +77,21 @@ def test_collision_jacobian(model):
     data = model_data(model)
     theta = BASE.copy()
     theta[[9, 10, 11, 12, 13, 14]] = [10.0, 0.0, 10.0, 10.0, -5.0, 10.0]  # middle towards index
-    energy = Energy(data, [Collision(data, weight=1.0, margin_mm=0.0)])
+    energy = Energy(data, [Collision(data, CollisionSettings(weight=1.0, margin_mm=0.0))])
     assert energy.cost(theta[None])[0] > 0
     _check_jacobian(energy, theta)
 
 
 def test_temporal_jacobian(model):
     data = model_data(model)
-    energy = Energy(data, [Temporal(BASE, BASE - 1.0, 0.1, 0.05)])
+    energy = Energy(data, [Temporal(BASE, BASE - 1.0, TemporalSettings(0.1, 0.05))])
     _check_jacobian(energy, BASE + 1.5)
 
 
 def test_data_to_model_is_zero_on_the_surface_and_robust(model, scene):
     pts, _ = scene
     data = model_data(model)
-    term = DataToModel(pts[:500], huber_mm=4.0)
+    term = DataToModel(pts[:500], DataToModelSettings(huber_mm=4.0, wrist_cut_mm=None))
     # (the renderer keeps depth in float32: a micrometre)
     assert np.abs(term.evaluate(PoseBatch.compute(data, BASE[None]), False).r).max() < 1e-4
     shifted = BASE.copy()
@@ -96,7 +106,7 @@ def test_data_to_model_is_zero_on_the_surface_and_robust(model, scene):
 def test_model_to_data_penalises_what_the_camera_did_not_see(model, scene):
     _, image = scene
     data = model_data(model)
-    energy = Energy(data, [ModelToData(data, image, margin_mm=4.0)])
+    energy = Energy(data, [ModelToData(data, image, ModelToDataSettings(free_space_margin_mm=4.0))])
     # the true pose stands where the data are (but for samples on the silhouette's pixel edge)
     assert energy.cost(BASE[None])[0] < 0.05
     aside = BASE.copy()

@@ -154,10 +154,10 @@ def test_scale_calibration_finds_the_hand_size(model):
 
 def test_settings_are_checked():
     with pytest.raises(ValueError, match="max_points"):
-        FitSettings(max_points=-1)
+        FitSettings().replace(observation={"max_points": -1})
     with pytest.raises(ValueError, match="scale_range"):
-        FitSettings(scale_range=(1.2, 0.9))
-    assert FitSettings().replace(particles=8).particles == 8
+        FitSettings().replace(calibration={"scale_range": (1.2, 0.9)})
+    assert FitSettings().replace(swarm={"particles": 8}).swarm.particles == 8
 
 
 def test_finger_restarts_mend_several_fingers_in_one_pass(model):
@@ -170,10 +170,11 @@ def test_finger_restarts_mend_several_fingers_in_one_pass(model):
     settings = FitSettings()
     image = type("Seg", (), {"depth": depth, "mask": mask, "intrinsics": KINECT})()
     energy = build_energy(model_data(model), observe(pts, image, settings), settings)
+    settings = settings.replace(search={"restart_passes": 1})
     wrong = POSE.copy()
     wrong[[9, 11]] = [85.0, 110.0]  # index curled, ring and little too
     wrong[[15, 17, 18, 20]] = [90.0, 110.0, 90.0, 110.0]
-    theta, _ = finger_restarts(energy, wrong, settings, passes=1, together=True)
+    theta, _ = finger_restarts(energy, wrong, settings, together=True)
     error = np.linalg.norm(
         model.forward_batch(theta[None])[0] - model.forward_batch(POSE[None])[0], axis=1
     )

@@ -10,6 +10,7 @@ import pytest
 from handviz.cli import main
 from handviz.depth.recordings import save_recording
 from handviz.depth.synthetic import synthesize
+from handviz.fitting import FitSettings
 from handviz.model.geometry import JOINT_NAMES
 from handviz.model.parameters import LOWER, PARAMETER_NAMES, UPPER
 from handviz.pipeline import fit_recording, write_fit_file
@@ -45,6 +46,8 @@ def test_fit_recording_writes_the_file_format(recording, model):
     assert summary["frames"] == 5 and summary["fitted"] == 4 and summary["failed"] == 1
     assert summary["mode"] == "track" and "joint_error_mm" in summary
     json.dumps(content)  # the content is plain JSON
+    # every setting of the fit, one object a part
+    assert FitSettings.from_dict(json.loads(json.dumps(summary["settings"]))) == FitSettings()
 
 
 def test_write_fit_file_is_atomic(tmp_path):

@@ -1,6 +1,6 @@
-"""The energy terms of fitting, one module each, and their sum.
+"""The energy terms of fitting, one module each, their sum, and the energy of a frame.
 
-Each term has ``evaluate(batch, jacobian) -> Rows`` for a
+Each term (:class:`EnergyTerm`) has ``evaluate(batch, jacobian) -> Rows`` for a
 :class:`~handviz.model.jacobians.PoseBatch` of M poses: residuals (M, R) and, if asked, their
 linearisation (moment rows against the segments' Jacobian tables, or direct Jacobian rows). A
 term's weight and robust loss are folded into its residuals, so the energy of a pose is the sum
@@ -9,14 +9,16 @@ of the squares of all of them (htrack's tracker/Energy pattern: one term a file,
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import dataclasses
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from handviz.fitting.energies.collision import Collision
-from handviz.fitting.energies.data_to_model import DataToModel
-from handviz.fitting.energies.model_to_data import ModelToData
-from handviz.fitting.energies.temporal import Temporal
+from handviz.fitting.energies.collision import Collision, CollisionSettings
+from handviz.fitting.energies.data_to_model import DataToModel, DataToModelSettings
+from handviz.fitting.energies.model_to_data import ModelToData, ModelToDataSettings
+from handviz.fitting.energies.temporal import Temporal, TemporalSettings
 from handviz.fitting.rows import Rows
 from handviz.model.jacobians import ModelData, PoseBatch
 from handviz.model.parameters import N_PARAMETERS
@@ -25,13 +27,33 @@ if TYPE_CHECKING:
     from handviz.fitting.observation import Observation
     from handviz.fitting.settings import FitSettings
 
-__all__ = ["Collision", "DataToModel", "Energy", "ModelToData", "Temporal", "build_energy"]
+__all__ = [
+    "Collision",
+    "CollisionSettings",
+    "DataToModel",
+    "DataToModelSettings",
+    "Energy",
+    "EnergyTerm",
+    "ModelToData",
+    "ModelToDataSettings",
+    "Temporal",
+    "TemporalSettings",
+    "build_energy",
+]
+
+
+class EnergyTerm(Protocol):
+    """One term of the energy: its residuals for a batch of poses, and their linearisation."""
+
+    name: str
+
+    def evaluate(self, batch: PoseBatch, jacobian: bool) -> Rows: ...
 
 
 class Energy:
     """The sum of energy terms for one model: residuals and Jacobians of M poses at once."""
 
-    def __init__(self, data: ModelData, terms: list):
+    def __init__(self, data: ModelData, terms: Sequence[EnergyTerm]):
         self.data = data
         self.terms = list(terms)
 
@@ -65,11 +87,6 @@ class Energy:
         r = np.concatenate([p.r for p in rows], axis=1)
         return r, np.concatenate([p.jacobian(batch.tables) for p in rows], axis=1)
 
-    def breakdown(self, theta: np.ndarray) -> dict[str, float]:
-        """Each term's share of the energy of one pose (for diagnostics)."""
-        _, rows = self._rows(np.atleast_2d(theta), False)
-        return {t.name: float((p.r**2).sum()) for t, p in zip(self.terms, rows, strict=True)}
-
 
 def build_energy(
     data: ModelData,
@@ -80,28 +97,19 @@ def build_energy(
     sample_stride: int = 1,
     wrist_cut: bool = True,
 ) -> Energy:
-    """The energy of a frame. ``wrist_cut=False`` keeps forearm points: the global search must,
-    or a wrong pose could hide the points it cannot explain behind its wrist."""
-    cut = settings.wrist_cut_mm if wrist_cut else None
-    terms = [DataToModel(obs.subset, settings.huber_mm, wrist_cut_mm=cut)]
-    if settings.model_to_data_weight > 0:
-        terms.append(
-            ModelToData(
-                data,
-                obs.image,
-                weight=settings.model_to_data_weight,
-                margin_mm=settings.free_space_margin_mm,
-                stride=sample_stride,
-            )
-        )
-    if settings.collision_weight > 0:
-        terms.append(Collision(data, settings.collision_weight, settings.collision_margin_mm))
-    if previous is not None and (
-        settings.temporal_pose_weight > 0 or settings.temporal_velocity_weight > 0
-    ):
-        terms.append(
-            Temporal(
-                previous, before, settings.temporal_pose_weight, settings.temporal_velocity_weight
-            )
-        )
+    """The energy of a frame: data-to-model, and each other term whose weight is not zero; the
+    temporal term with a ``previous`` pose (and ``before`` it). ``sample_stride`` thins the
+    model-to-data samples. ``wrist_cut=False`` keeps forearm points: the global search must, or
+    a wrong pose could hide the points it cannot explain behind its wrist."""
+    data_term = settings.data_to_model
+    if not wrist_cut:
+        data_term = dataclasses.replace(data_term, wrist_cut_mm=None)
+    terms: list[EnergyTerm] = [DataToModel(obs.subset, data_term)]
+    if settings.model_to_data.weight > 0:
+        terms.append(ModelToData(data, obs.image, settings.model_to_data, stride=sample_stride))
+    if settings.collision.weight > 0:
+        terms.append(Collision(data, settings.collision))
+    temporal = settings.temporal
+    if previous is not None and (temporal.pose_weight > 0 or temporal.velocity_weight > 0):
+        terms.append(Temporal(previous, before, temporal))
     return Energy(data, terms)

@@ -8,8 +8,11 @@ moves the two closest axis points apart along the line between them.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from handviz.fitting.knobs import Knobs
 from handviz.fitting.rows import Rows
 from handviz.model.jacobians import ModelData, PoseBatch, jacobian_rows
 from handviz.model.parameters import N_PARAMETERS
@@ -44,17 +47,28 @@ def closest_points(p0, p1, q0, q1):
     return p0 + d1 * s[..., None], q0 + d2 * t[..., None]
 
 
+@dataclass(frozen=True)
+class CollisionSettings(Knobs):
+    """The finger-finger collision term."""
+
+    #: weight against data-to-model
+    weight: float = 0.2
+    #: the overlap of two capsules allowed before the term acts (mm)
+    margin_mm: float = 1.0
+
+
 class Collision:
     name = "collision"
 
-    def __init__(self, data: ModelData, weight: float = 1.0, margin_mm: float = 1.0):
+    def __init__(self, data: ModelData, settings: CollisionSettings | None = None):
+        s = settings or CollisionSettings()
         self.pairs = collision_pairs(data)
         prims = data.primitives
         self.radius = prims.dims[:, 0]
         self.half = prims.dims[:, 1] / 2
-        self.reach = self.radius[self.pairs].sum(-1) - margin_mm  # (Q,)
+        self.reach = self.radius[self.pairs].sum(-1) - s.margin_mm  # (Q,)
         self.segments = prims.segment[self.pairs]  # (Q, 2)
-        self.root = np.sqrt(weight)
+        self.root = np.sqrt(s.weight)
 
     def evaluate(self, batch: PoseBatch, jacobian: bool) -> Rows:
         tf = batch.transforms  # (M, K, 4, 4): the axis is local z

@@ -11,9 +11,12 @@ parameter gives the primitive at the point (a rigid motion moves the distance by
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from handviz.fitting.energies.robust import huber
+from handviz.fitting.knobs import Knobs
 from handviz.fitting.rows import Rows
 from handviz.model.jacobians import PoseBatch, moments
 
@@ -34,8 +37,17 @@ def beyond_wrist(batch: PoseBatch, points: np.ndarray, cut_mm: float) -> np.ndar
     return along < -cut_mm
 
 
-#: what a point beyond the wrist costs: as much as a point this far from the model (mm)
-FOREARM_COST_MM = 12.0
+@dataclass(frozen=True)
+class DataToModelSettings(Knobs):
+    """The data term: the unit the other terms' weights are relative to."""
+
+    #: Huber threshold of the distance (mm)
+    huber_mm: float = 4.0
+    #: points farther than this beyond the wrist, along the hand, are forearm: the term and the
+    #: reported residuals leave them out (mm; None keeps every point)
+    wrist_cut_mm: float | None = 0.0
+    #: what a point beyond the wrist costs: as much as a point this far from the model (mm)
+    forearm_cost_mm: float = 12.0
 
 
 class DataToModel:
@@ -43,18 +55,13 @@ class DataToModel:
 
     name = "data_to_model"
 
-    def __init__(
-        self,
-        points: np.ndarray,
-        huber_mm: float = 4.0,
-        weight: float = 1.0,
-        wrist_cut_mm: float | None = None,
-    ):
+    def __init__(self, points: np.ndarray, settings: DataToModelSettings | None = None):
+        s = settings or DataToModelSettings()
         self.points = np.ascontiguousarray(points, dtype=float)
-        self.huber_mm = huber_mm
-        self.scale = np.sqrt(weight / len(self.points))
-        self.wrist_cut_mm = wrist_cut_mm
-        self._forearm_residual = float(huber(np.array(FOREARM_COST_MM), huber_mm)[0])
+        self.huber_mm = s.huber_mm
+        self.scale = np.sqrt(1.0 / len(self.points))
+        self.wrist_cut_mm = s.wrist_cut_mm
+        self._forearm_residual = float(huber(np.array(s.forearm_cost_mm), s.huber_mm)[0])
 
     def evaluate(self, batch: PoseBatch, jacobian: bool) -> Rows:
         prims = batch.data.primitives

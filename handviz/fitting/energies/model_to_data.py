@@ -18,32 +18,56 @@ through a Huber loss so that far-off starts of the global search do not swamp th
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from handviz.fitting.knobs import Knobs
 from handviz.fitting.rows import Rows
 from handviz.model.jacobians import ModelData, PoseBatch
 
 if TYPE_CHECKING:
     from handviz.fitting.observation import ImageEvidence
 
-#: spacing of the surface samples (mm)
-_SPACING = 11.0
+
+@dataclass(frozen=True)
+class ModelToDataSettings(Knobs):
+    """The model-to-data term."""
+
+    #: weight against data-to-model (each is a mean over its samples)
+    weight: float = 0.5
+    #: a model surface in front of the observed one by more than this is in free space (mm)
+    free_space_margin_mm: float = 4.0
+    #: Huber threshold of both residuals (mm)
+    huber_mm: float = 10.0
+    #: off the silhouette, a surface of the whole frame less than this behind a sample hides it
+    #: (mm)
+    hidden_mm: float = 25.0
+    #: spacing of the surface samples (mm)
+    spacing_mm: float = 11.0
+
+    def check(self) -> None:
+        if self.spacing_mm <= 0:
+            self.fail("spacing_mm", f"must be positive, got {self.spacing_mm}")
 
 
-def surface_samples(data: ModelData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Local points (S, 3), outward normals (S, 3) and primitive index (S,) of surface samples.
+def surface_samples(
+    data: ModelData, spacing_mm: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Local points (S, 3), outward normals (S, 3) and primitive index (S,) of surface samples
+    about ``spacing_mm`` apart.
 
     Cylinders: rings around the side, and the cap at the tip end (+z) of distal phalanges; boxes:
     a grid on every face but the ones where fingers or the wrist attach. Cached per model.
     """
-    if "surface_samples" not in data.cache:
-        data.cache["surface_samples"] = _surface_samples(data)
-    return data.cache["surface_samples"]
+    key = ("surface_samples", spacing_mm)
+    if key not in data.cache:
+        data.cache[key] = _surface_samples(data, spacing_mm)
+    return data.cache[key]
 
 
-def _surface_samples(data: ModelData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _surface_samples(data: ModelData, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     prims = data.primitives
     pts, nrm, idx = [], [], []
     for k, name in enumerate(prims.names):
@@ -54,8 +78,8 @@ def _surface_samples(data: ModelData) -> tuple[np.ndarray, np.ndarray, np.ndarra
                     if axis == 1:
                         continue  # the wrist end and the finger end are covered by neighbours
                     u, w = [a for a in range(3) if a != axis]
-                    nu = max(int(round(ext[u] / _SPACING)), 1)
-                    nw = max(int(round(ext[w] / _SPACING)), 1)
+                    nu = max(int(round(ext[u] / spacing)), 1)
+                    nw = max(int(round(ext[w] / spacing)), 1)
                     gu = ((np.arange(nu) + 0.5) / nu - 0.5) * ext[u]
                     gw = ((np.arange(nw) + 0.5) / nw - 0.5) * ext[w]
                     grid = np.zeros((nu * nw, 3))
@@ -70,7 +94,7 @@ def _surface_samples(data: ModelData) -> tuple[np.ndarray, np.ndarray, np.ndarra
         else:
             radius, height = prims.dims[k, :2]
             around = 8
-            along = max(int(round(height / _SPACING)), 2)
+            along = max(int(round(height / spacing)), 2)
             phi = 2 * np.pi * np.arange(around) / around
             z = ((np.arange(along) + 0.5) / along - 0.5) * height
             ring = np.stack([np.cos(phi), np.sin(phi), np.zeros(around)], axis=-1)
@@ -98,24 +122,22 @@ class ModelToData:
         self,
         data: ModelData,
         image: ImageEvidence,
-        weight: float = 0.5,
-        margin_mm: float = 4.0,
-        huber_mm: float = 10.0,
+        settings: ModelToDataSettings | None = None,
         stride: int = 1,
-        hidden_mm: float = 25.0,
     ):
+        s = settings or ModelToDataSettings()
         self.image = image
-        self.hidden_mm = hidden_mm
-        local, normals, primitive = surface_samples(data)
+        self.hidden_mm = s.hidden_mm
+        local, normals, primitive = surface_samples(data, s.spacing_mm)
         # a coarser sampling (every stride-th sample of each primitive) for the global search
         keep = np.concatenate(
             [np.flatnonzero(primitive == k)[::stride] for k in np.unique(primitive)]
         )
         self.local, self.normals, self.primitive = local[keep], normals[keep], primitive[keep]
         self.segment = data.primitives.segment[self.primitive]
-        self.margin = margin_mm
-        self.huber_mm = huber_mm
-        self.scale = np.sqrt(weight / len(self.local))
+        self.margin = s.free_space_margin_mm
+        self.huber_mm = s.huber_mm
+        self.scale = np.sqrt(s.weight / len(self.local))
         self._segments2 = np.concatenate([self.segment, self.segment])
         # what the compiled loop reads
         self._local = np.ascontiguousarray(self.local, dtype=float)

@@ -6,11 +6,22 @@ per parameter in its own unit (mm or degrees); the Jacobian is a constant diagon
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from handviz.fitting.knobs import Knobs
 from handviz.fitting.rows import Rows
 from handviz.model.jacobians import PoseBatch
 from handviz.model.parameters import N_PARAMETERS
+
+
+@dataclass(frozen=True)
+class TemporalSettings(Knobs):
+    """The temporal term's weights (per mm^2 or deg^2, relative to the data mean)."""
+
+    pose_weight: float = 0.002
+    velocity_weight: float = 0.002
 
 
 class Temporal:
@@ -20,14 +31,14 @@ class Temporal:
         self,
         previous: np.ndarray,
         before: np.ndarray | None = None,
-        pose_weight: float = 0.002,
-        velocity_weight: float = 0.002,
+        settings: TemporalSettings | None = None,
     ):
+        s = settings or TemporalSettings()
         self.previous = np.asarray(previous, dtype=float)
-        targets, weights = [self.previous], [pose_weight]
-        if before is not None and velocity_weight > 0:
+        targets, weights = [self.previous], [s.pose_weight]
+        if before is not None and s.velocity_weight > 0:
             targets.append(2.0 * self.previous - np.asarray(before, dtype=float))
-            weights.append(velocity_weight)
+            weights.append(s.velocity_weight)
         self.targets = np.stack(targets)  # (T, 21)
         self.roots = np.sqrt(np.array(weights))[:, None]  # (T, 1)
         eye = np.eye(N_PARAMETERS)[None]
