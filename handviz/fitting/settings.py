@@ -54,8 +54,9 @@ class TrackingSettings(Knobs):
     #: sample_stride-th sample
     iterations: int = 6
     sample_stride: int = 2
-    #: a fit whose mean residual jumps to this many times the recent mean (and above
-    #: jump_floor_mm) is lost: a sudden jump is a lost hand, a slow rise a hard pose
+    #: a fit whose mean residual (the hand's points, as reported) jumps to this many times the
+    #: recent mean of the same (and above jump_floor_mm) is lost: a sudden jump is a lost
+    #: hand, a slow rise a hard pose
     jump: float = 2.0
     jump_floor_mm: float = 4.0
     #: the recent mean takes in each frame's mean residual with this weight

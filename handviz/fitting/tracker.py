@@ -65,6 +65,12 @@ class Tracker:
     def previous(self) -> np.ndarray | None:
         return self._history[-1] if self._history else None
 
+    @property
+    def recent_residual_mm(self) -> float | None:
+        """The running mean of the frames' mean residuals (``FitResult.residual_mean_mm``, the
+        hand's points) that the jump test compares a frame's mean with; None after a reset."""
+        return self._recent
+
     def update(self, points: np.ndarray, depth: object = None) -> FitResult:
         """Fit the next frame; ``depth`` as in :func:`~handviz.fitting.fit_frame`."""
         started = time.perf_counter()
@@ -81,12 +87,8 @@ class Tracker:
         else:
             result = self._track(obs, started)
         self._history = (self._history + [result.theta])[-2:]
-        # the recent mean residual (all points, forearm at its cost), for the jump test
-        mean = float(
-            residual_stats(model_data(self.model), result.theta, obs.points, s.data_to_model)
-            .for_checks()
-            .mean()
-        )
+        # the recent mean residual of the hand's points (as reported), for the jump test
+        mean = result.residual_mean_mm
         w = s.tracking.recent_weight
         self._recent = mean if self._recent is None else (1.0 - w) * self._recent + w * mean
         return result

@@ -67,3 +67,28 @@ def test_a_bad_initial_pose_names_the_parameter(model):
     assert info.value.parameter == PARAMETER_NAMES[9] and PARAMETER_NAMES[9] in str(info.value)
     with pytest.raises(ParameterError, match="21 values"):
         Tracker(model, initial_theta=POSE[:20])
+
+
+def test_the_jump_test_compares_like_with_like(model):
+    # the running mean follows the reported means (the hand's points, the forearm's left out),
+    # as does the frame's mean it is compared with
+    from handviz.depth.frames import DepthFrame
+    from handviz.depth.segmentation import segment_hand
+    from handviz.depth.synthetic import synthesize
+    from handviz.fitting import FitSettings, SegmentedDepth
+
+    rec = synthesize("pointing", n_frames=4, seed=1, noise=True, model=model)
+    tracker = Tracker(model, initial_theta=rec["theta"][0])
+    weight = FitSettings().tracking.recent_weight
+    expected, forearm = None, 0
+    for k in range(4):
+        frame = DepthFrame(rec["depth"][k], rec["intrinsics"], index=k)
+        seg = segment_hand(frame)
+        result = tracker.update(seg.points, SegmentedDepth(seg.depth, seg.mask, frame.intrinsics))
+        mean = result.residual_mean_mm
+        expected = mean if expected is None else (1 - weight) * expected + weight * mean
+        assert tracker.recent_residual_mm == pytest.approx(expected, rel=1e-12)
+        forearm += result.extra["forearm_points"]
+    assert forearm > 0  # the forearm was in view: counting it would change the mean
+    tracker.reset()
+    assert tracker.recent_residual_mm is None
