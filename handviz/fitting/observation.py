@@ -242,7 +242,7 @@ def image_evidence(depth: object, stride: int) -> ImageEvidence | None:
 
     Accepts ImageEvidence itself, or an object with ``depth`` (H, W) camera Z in mm, ``mask``
     (H, W) and ``intrinsics`` (``fx fy cx cy`` attributes or a 4-sequence), and optionally
-    ``scene`` (H, W), the whole frame's depth.
+    ``scene`` (H, W), the whole frame's depth; every ``stride``-th pixel is kept.
     """
     if depth is None or isinstance(depth, ImageEvidence):
         return depth

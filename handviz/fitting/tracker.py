@@ -3,8 +3,8 @@
 Each frame is a few Gauss-Newton iterations from the previous pose, with the temporal term
 pulling towards the previous pose and its velocity. A fit that explains the points badly (mean
 residual or share of far points over ``FitSettings.failure``, or a sudden jump of the mean
-residual, ``FitSettings.tracking``) is a failure: the
-global search runs, seeded with the previous pose too, and the better of the two is kept.
+residual, ``FitSettings.tracking``) is a failure: the global search runs, seeded with the
+previous pose too, and the better of the two is kept.
 A frame without a hand raises FitError and resets the tracker (the next frame searches anew).
 """
 
