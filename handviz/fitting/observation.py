@@ -10,16 +10,44 @@ and that pixel's coordinates (one Euclidean distance transform per frame).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import ndimage
 
+from handviz.fitting.knobs import Knobs
 from handviz.fitting.results import FitError
+
+if TYPE_CHECKING:
+    from handviz.fitting.settings import FitSettings
 
 #: pixels of margin kept around the hand's bounding box in the crop
 _CROP_MARGIN = 24
 #: ... with the whole frame's depth: wide enough for a palm the segmentation cut short
 SCENE_MARGIN = 48
+
+
+@dataclass(frozen=True)
+class ObservationSettings(Knobs):
+    """What of a frame the energies read."""
+
+    #: a frame's points are first thinned to at most this many (a seeded random subset); the
+    #: residuals reported are over these
+    frame_points: int = 2000
+    #: data-to-model uses at most this many of them (a seeded random subset)
+    max_points: int = 400
+    #: fewer points than this is no hand: a FitError
+    min_points: int = 30
+    #: the model-to-data term reads every image_stride-th pixel of a depth image
+    image_stride: int = 2
+    #: pixel size (mm) of the image built from a bare point cloud for the model-to-data term
+    cloud_pixel_mm: float = 4.0
+
+    def check(self) -> None:
+        if self.image_stride < 1:
+            self.fail("image_stride", f"must be at least 1, got {self.image_stride}")
+        if self.min_points < 4:
+            self.fail("min_points", f"must be at least 4, got {self.min_points}")
 
 
 @dataclass(frozen=True)
@@ -95,7 +123,7 @@ class ImageEvidence:
         )
 
     @classmethod
-    def from_points(cls, points: np.ndarray, pixel_mm: float = 4.0) -> ImageEvidence:
+    def from_points(cls, points: np.ndarray, pixel_mm: float) -> ImageEvidence:
         """A coarse virtual image of a point cloud: a pixel is about ``pixel_mm`` at its depth."""
         z_cam = -points[:, 2]
         if np.any(z_cam <= 0):
@@ -164,25 +192,23 @@ class Observation:
     def build(
         cls,
         points: np.ndarray,
-        image: ImageEvidence | None = None,
-        *,
-        max_points: int = 400,
-        min_points: int = 30,
-        frame_points: int | None = None,
-        cloud_pixel_mm: float = 4.0,
-        seed: int = 0,
+        image: ImageEvidence | None,
+        settings: ObservationSettings,
+        seed: int,
     ) -> Observation:
-        pts = check_points(points, min_points)
+        """The frame's points thinned (seeded), their subset, and ``image`` or one made from
+        the points."""
+        pts = check_points(points, settings.min_points)
         rng = np.random.default_rng(seed)
-        if frame_points is not None and len(pts) > frame_points:
-            pts = pts[np.sort(rng.choice(len(pts), frame_points, replace=False))]
-        if len(pts) > max_points:
-            pick = rng.choice(len(pts), max_points, replace=False)
+        if len(pts) > settings.frame_points:
+            pts = pts[np.sort(rng.choice(len(pts), settings.frame_points, replace=False))]
+        if len(pts) > settings.max_points:
+            pick = rng.choice(len(pts), settings.max_points, replace=False)
             subset = pts[np.sort(pick)]
         else:
             subset = pts
         if image is None:
-            image = ImageEvidence.from_points(pts, cloud_pixel_mm)
+            image = ImageEvidence.from_points(pts, settings.cloud_pixel_mm)
         return cls(pts, subset, image)
 
     @property
@@ -190,7 +216,7 @@ class Observation:
         return self.points.mean(axis=0)
 
 
-def check_points(points: object, min_points: int = 30) -> np.ndarray:
+def check_points(points: object, min_points: int) -> np.ndarray:
     """A (P, 3) float array of finite world points, or a FitError that says what is wrong."""
     try:
         pts = np.asarray(points, dtype=float)
@@ -209,3 +235,29 @@ def check_points(points: object, min_points: int = 30) -> np.ndarray:
             f"the point cloud has {len(pts)} points; at least {min_points} are needed to fit a hand"
         )
     return pts
+
+
+def image_evidence(depth: object, stride: int) -> ImageEvidence | None:
+    """The caller's segmented depth image as ImageEvidence (None stays None).
+
+    Accepts ImageEvidence itself, or an object with ``depth`` (H, W) camera Z in mm, ``mask``
+    (H, W) and ``intrinsics`` (``fx fy cx cy`` attributes or a 4-sequence), and optionally
+    ``scene`` (H, W), the whole frame's depth; every ``stride``-th pixel is kept.
+    """
+    if depth is None or isinstance(depth, ImageEvidence):
+        return depth
+    try:
+        image, mask, intr = depth.depth, depth.mask, depth.intrinsics
+    except AttributeError:
+        raise FitError(
+            "depth must be a segmented depth image with .depth, .mask and .intrinsics, "
+            f"got {type(depth).__name__}"
+        ) from None
+    scene = getattr(depth, "scene", None)
+    return ImageEvidence.from_image(image, mask, intr, stride=stride, scene=scene)
+
+
+def observe(points: np.ndarray, depth: object, settings: FitSettings) -> Observation:
+    """The frame's points and its segmented depth image (if any) as the energies see them."""
+    image = image_evidence(depth, settings.observation.image_stride)
+    return Observation.build(points, image, settings.observation, settings.seed)
