@@ -22,21 +22,25 @@ scenes (``benchmarks/scenes.py --seed 11``, not the benchmark's own seed).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import ndimage
 
-from handviz.fitting.observation import ImageEvidence
+from handviz.fitting.knobs import Knobs
 from handviz.model.fingers import FINGER_TABLE, JOINT_NAMES, SEGMENT_NAMES
 from handviz.model.jacobians import ModelData, PoseBatch
+
+if TYPE_CHECKING:
+    from handviz.fitting.observation import ImageEvidence
 
 VERDICTS = ("ok", "doubtful", "failed")
 _SQUARE = np.ones((3, 3), dtype=bool)
 
 
 @dataclass(frozen=True)
-class QualitySettings:
+class QualitySettings(Knobs):
     """The verdict's thresholds and the measures' own scales."""
 
     #: a model point this much nearer than what the sensor saw there is in free space (mm)
@@ -47,8 +51,10 @@ class QualitySettings:
     #: surface must be to count as the data continuing (mm)
     tip_probes_mm: tuple[float, ...] = (20.0, 35.0, 50.0)
     tip_depth_mm: float = 25.0
-    #: spacing of the model's surface samples that draw its silhouette (mm)
-    sample_mm: float = 3.0
+    #: the model's silhouette is drawn from surface samples this many pixels apart (at the
+    #: hand's depth), at least min_sample_mm
+    sample_px: float = 1.4
+    min_sample_mm: float = 1.5
     # doubtful below / above these
     min_model_on_data: float = 0.75
     min_data_on_model: float = 0.7
@@ -59,12 +65,6 @@ class QualitySettings:
     fail_model_on_data: float = 0.45
     fail_data_on_model: float = 0.4
     fail_explained: float = 0.5
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, float) and not value >= 0:
-                raise ValueError(f"quality setting {f.name} must be >= 0, got {value}")
 
 
 @dataclass(frozen=True)
@@ -162,15 +162,16 @@ def measure_quality(
     data: ModelData,
     theta: np.ndarray,
     image: ImageEvidence,
-    points: np.ndarray,
     distances: np.ndarray,
     settings: QualitySettings | None = None,
 ) -> FitQuality:
-    """The quality of pose ``theta`` (checked, in range) fitted to a frame: its segmented image
-    (with the whole frame's depth where the caller had it) and the hand's points with their
-    distances (mm, absolute) to the model."""
+    """The quality of pose ``theta`` (in range) fitted to a frame: its segmented image (with the
+    whole frame's depth where the caller had it) and the distances (mm, absolute) of the hand's
+    points to the model."""
     s = settings or QualitySettings()
-    model = model_depth(data, theta, image, s.sample_mm)
+    depth = -float(theta[2])  # the wrist's camera Z: the hand's distance, near enough
+    spacing = max(s.sample_px * max(depth, 100.0) / image.fx, s.min_sample_mm)
+    model = model_depth(data, theta, image, round(spacing * 2) / 2)
     drawn = np.isfinite(model)
     hand = image.mask
     # both ways with a pixel of tolerance: outlines that differ by a pixel agree
@@ -185,7 +186,8 @@ def measure_quality(
     through = inner & (seen_there > 0) & (seen_there > model + s.free_space_margin_mm)
     free_space = float(through.sum()) / max(float((inner & (seen_there > 0)).sum()), 1.0)
     past_tips = _past_tips(data, theta, image, model, seen, s)
-    explained = float((np.asarray(distances) <= s.explained_mm).mean()) if len(points) else 0.0
+    distances = np.asarray(distances)
+    explained = float((distances <= s.explained_mm).mean()) if len(distances) else 0.0
     verdict, reason = _verdict(model_on_data, data_on_model, free_space, past_tips, explained, s)
     return FitQuality(
         model_on_data, data_on_model, free_space, past_tips, explained, verdict, reason

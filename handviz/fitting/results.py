@@ -15,6 +15,7 @@ from handviz.fitting.energies.data_to_model import (
     nearest_distance,
 )
 from handviz.fitting.knobs import Knobs
+from handviz.fitting.quality import FitQuality, measure_quality
 from handviz.model.geometry import JOINT_NAMES
 from handviz.model.jacobians import ModelData, PoseBatch
 from handviz.model.parameters import LOWER, PARAMETER_NAMES, UPPER
@@ -38,6 +39,9 @@ class FitResult:
     data-to-model leaves them out). ``iterations`` counts the Gauss-Newton iterations performed,
     over every stage; ``converged`` says the solver reached its tolerance and the fit passed the
     failure check; ``recovered`` that tracking lost the hand and found it again by global search.
+    ``quality`` says how far to trust the fit, measured on the whole frame
+    (:mod:`handviz.fitting.quality`): its measures and a verdict, ok, doubtful or failed, with
+    the reason in words. ``side`` is the hand fitted, right or left.
     """
 
     theta: np.ndarray  # (21,)
@@ -52,6 +56,13 @@ class FitResult:
     #: the energy the solver minimised (sum of the terms), for comparisons between fits
     energy: float = float("nan")
     extra: dict = field(default_factory=dict)
+    quality: FitQuality | None = None
+    side: str = "right"
+
+    @property
+    def verdict(self) -> str:
+        """ok, doubtful or failed (failed without a quality measured)."""
+        return self.quality.verdict if self.quality is not None else "failed"
 
     @property
     def theta_dict(self) -> dict[str, float]:
@@ -76,7 +87,10 @@ class FitResult:
             iterations=int(self.iterations),
             scale=round(float(self.scale), 4),
             recovered=bool(self.recovered),
+            side=self.side,
         )
+        if self.quality is not None:
+            out["quality"] = self.quality.as_dict()
         return out
 
 
@@ -149,6 +163,7 @@ def make_result(
     res = residuals or residual_stats(data, theta, obs.points, settings.data_to_model)
     dist = res.hand
     joints = PoseBatch.compute(data, theta[None]).joints()[0]
+    quality = measure_quality(data, theta, obs.image, dist, settings.quality)
     return FitResult(
         theta=theta,
         joints=joints,
@@ -161,4 +176,5 @@ def make_result(
         recovered=recovered,
         energy=float(energy),
         extra={"forearm_points": int(res.forearm.sum())},
+        quality=quality,
     )

@@ -25,6 +25,7 @@ from handviz.fitting.energies import (
 )
 from handviz.fitting.knobs import Knobs
 from handviz.fitting.observation import ObservationSettings
+from handviz.fitting.quality import QualitySettings
 from handviz.fitting.results import FailureSettings
 from handviz.fitting.search import SearchSettings
 from handviz.fitting.solvers import HybridSettings, LeastSquaresSettings, SwarmSettings
@@ -39,6 +40,7 @@ __all__ = [
     "LeastSquaresSettings",
     "ModelToDataSettings",
     "ObservationSettings",
+    "QualitySettings",
     "SearchSettings",
     "SwarmSettings",
     "TemporalSettings",
@@ -104,6 +106,7 @@ class FitSettings:
     hybrid: HybridSettings = field(default_factory=HybridSettings)
     search: SearchSettings = field(default_factory=SearchSettings)
     failure: FailureSettings = field(default_factory=FailureSettings)
+    quality: QualitySettings = field(default_factory=QualitySettings)
     tracking: TrackingSettings = field(default_factory=TrackingSettings)
     calibration: CalibrationSettings = field(default_factory=CalibrationSettings)
     #: seed of every random choice (subsets, swarm), so that results repeat
