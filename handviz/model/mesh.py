@@ -28,16 +28,21 @@ def part_colour(segment: str) -> tuple[int, int, int, int]:
     return _COLOURS["palm" if segment == "palm" else segment[0]]
 
 
-def rest_part_mesh(primitive: Primitive, sections: int = 24) -> trimesh.Trimesh:
-    """One primitive in rest pose (watertight)."""
+def primitive_mesh(primitive: Primitive, sections: int = 24) -> trimesh.Trimesh:
+    """One primitive in its own frame (watertight, coloured): a cylinder centred on the origin
+    along z, a box centred on the origin; ``rest_transform`` puts it in the rest pose."""
     if primitive.kind == "cylinder":
         radius, height = primitive.dimensions
         part = trimesh.creation.cylinder(radius=radius, height=height, sections=sections)
     else:
         part = trimesh.creation.box(extents=primitive.dimensions)
-    part.apply_transform(primitive.rest_transform)
     part.visual.face_colors = part_colour(primitive.segment)
     return part
+
+
+def rest_part_mesh(primitive: Primitive, sections: int = 24) -> trimesh.Trimesh:
+    """One primitive in rest pose (watertight)."""
+    return primitive_mesh(primitive, sections).apply_transform(primitive.rest_transform)
 
 
 def posed_parts(

@@ -31,15 +31,18 @@ def _wrapped(angles: np.ndarray) -> np.ndarray:
     return _LO + np.mod(np.asarray(angles, dtype=float) - _LO, 360.0)
 
 
-def _exact(rotation: Rotation) -> np.ndarray | None:
-    roll, yaw, pitch = rotation.as_euler("zxy", degrees=True)
+def _exact(rotations: Rotation) -> tuple[np.ndarray, np.ndarray]:
+    """The angles (N, 3) of rotations (a stack of N) where they are inside the ranges, and which
+    (N,) are."""
+    roll, yaw, pitch = rotations.as_euler("zxy", degrees=True).reshape(-1, 3).T
     # the z-x-y decomposition has two solutions (yaw, pitch, roll) and
     # (180 - yaw, pitch + 180, roll + 180); either may be the one inside the ranges
-    for candidate in ([yaw, pitch, roll], [180.0 - yaw, pitch + 180.0, roll + 180.0]):
-        angles = _wrapped(candidate)
-        if np.all(angles <= _HI + 1e-9):
-            return np.minimum(angles, _HI)
-    return None
+    first = _wrapped(np.stack([yaw, pitch, roll], axis=-1))
+    second = _wrapped(np.stack([180.0 - yaw, pitch + 180.0, roll + 180.0], axis=-1))
+    first_ok = np.all(first <= _HI + 1e-9, axis=-1)
+    second_ok = np.all(second <= _HI + 1e-9, axis=-1)
+    angles = np.where(first_ok[:, None], first, second)
+    return np.minimum(angles, _HI), first_ok | second_ok
 
 
 def palm_angles(rotation: Rotation | np.ndarray) -> tuple[np.ndarray, float]:
@@ -48,9 +51,9 @@ def palm_angles(rotation: Rotation | np.ndarray) -> tuple[np.ndarray, float]:
     degrees between the two (0 where the orientation is reachable)."""
     if not isinstance(rotation, Rotation):
         rotation = Rotation.from_matrix(np.asarray(rotation, dtype=float))
-    exact = _exact(rotation)
-    if exact is not None:
-        return exact, 0.0
+    exact, reachable = _exact(rotation)
+    if reachable[0]:
+        return exact[0], 0.0
 
     def gap(angles: np.ndarray) -> float:
         return float((palm_rotation(*angles).inv() * rotation).magnitude())
@@ -69,3 +72,16 @@ def palm_angles(rotation: Rotation | np.ndarray) -> tuple[np.ndarray, float]:
         if best is None or res.fun < best.fun:
             best = res
     return np.clip(best.x, _LO, _HI), float(np.degrees(best.fun))
+
+
+def palm_angles_batch(rotations: Rotation) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`palm_angles` of a stack of N rotations: angles (N, 3) and gaps (N,) in degrees.
+
+    The reachable ones are converted at once; each unreachable one takes a bounded search
+    (a few hundred milliseconds here), so a batch costs what its unreachable rotations cost.
+    """
+    angles, reachable = _exact(rotations)
+    gaps = np.zeros(len(angles))
+    for i in np.flatnonzero(~reachable):
+        angles[i], gaps[i] = palm_angles(rotations[int(i)])
+    return angles, gaps

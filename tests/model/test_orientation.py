@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from handviz.model.orientation import palm_angles, palm_rotation
+from handviz.model.orientation import palm_angles, palm_angles_batch, palm_rotation
 from handviz.model.parameters import LOWER, ORIENTATION, UPPER
 from tests.conftest import random_poses
 
@@ -37,3 +37,19 @@ def test_an_unreachable_orientation_goes_to_the_nearest_reachable_one():
         nearest = np.degrees((reachable.inv() * rotation).magnitude().min())
         misses += np.degrees(got) > nearest + 0.5
     assert misses == 0
+
+
+def test_the_batch_form_gives_what_each_rotation_gives_alone():
+    rotations = Rotation.concatenate(
+        [
+            Rotation.from_euler("zxy", random_poses(20, seed=8)[:, [5, 3, 4]], degrees=True),
+            Rotation.random(4, random_state=7),  # some of these are unreachable
+        ]
+    )
+    angles, gaps = palm_angles_batch(rotations)
+    assert angles.shape == (24, 3) and gaps.shape == (24,)
+    assert np.all(gaps[:20] == 0.0) and np.any(gaps[20:] > 0.0)
+    for k in range(24):
+        one, gap = palm_angles(rotations[k])
+        np.testing.assert_allclose(angles[k], one, atol=1e-9)
+        assert gaps[k] == gap
