@@ -21,14 +21,23 @@ _YPR = [INDEX["yaw"], INDEX["pitch"], INDEX["roll"]]
 assert _YPR == list(range(ORIENTATION.start, ORIENTATION.stop))
 
 
-def palm_rotation(yaw: float, pitch: float, roll: float) -> Rotation:
-    """The palm's rotation G = Ry(pitch) Rx(yaw) Rz(roll) of angles in degrees."""
-    return Rotation.from_euler("zxy", [roll, yaw, pitch], degrees=True)
+def palm_rotation(
+    yaw: float | np.ndarray, pitch: float | np.ndarray, roll: float | np.ndarray
+) -> Rotation:
+    """The palm's rotation G = Ry(pitch) Rx(yaw) Rz(roll) of angles in degrees (numbers, or
+    arrays of one shape (N,) for a stack of N rotations)."""
+    return Rotation.from_euler("zxy", np.stack([roll, yaw, pitch], axis=-1), degrees=True)
+
+
+# degrees: the decomposition's rounding at a bound (pitch 0 comes back as -1e-15 or so) is inside
+_TOLERANCE = 1e-6
 
 
 def _wrapped(angles: np.ndarray) -> np.ndarray:
-    """Angles (yaw, pitch, roll) moved by whole turns into [lower, lower + 360)."""
-    return _LO + np.mod(np.asarray(angles, dtype=float) - _LO, 360.0)
+    """Angles (yaw, pitch, roll) moved by whole turns into [lower, lower + 360), where a lower
+    bound missed by rounding stays at the bound."""
+    shifted = np.mod(np.asarray(angles, dtype=float) - _LO + _TOLERANCE, 360.0) - _TOLERANCE
+    return _LO + np.maximum(shifted, 0.0)
 
 
 def _exact(rotations: Rotation) -> tuple[np.ndarray, np.ndarray]:
@@ -39,8 +48,8 @@ def _exact(rotations: Rotation) -> tuple[np.ndarray, np.ndarray]:
     # (180 - yaw, pitch + 180, roll + 180); either may be the one inside the ranges
     first = _wrapped(np.stack([yaw, pitch, roll], axis=-1))
     second = _wrapped(np.stack([180.0 - yaw, pitch + 180.0, roll + 180.0], axis=-1))
-    first_ok = np.all(first <= _HI + 1e-9, axis=-1)
-    second_ok = np.all(second <= _HI + 1e-9, axis=-1)
+    first_ok = np.all(first <= _HI + _TOLERANCE, axis=-1)
+    second_ok = np.all(second <= _HI + _TOLERANCE, axis=-1)
     angles = np.where(first_ok[:, None], first, second)
     return np.minimum(angles, _HI), first_ok | second_ok
 

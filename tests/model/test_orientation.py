@@ -53,3 +53,16 @@ def test_the_batch_form_gives_what_each_rotation_gives_alone():
         one, gap = palm_angles(rotations[k])
         np.testing.assert_allclose(angles[k], one, atol=1e-9)
         assert gaps[k] == gap
+
+
+def test_orientations_at_the_lower_bounds_are_reachable_as_they_are():
+    # the rest orientation (pitch 0) and roll -45 decompose with rounding just below the bound
+    rng = np.random.default_rng(0)
+    yaw, other = rng.uniform(-90, 90, 200), rng.uniform(0, 180, 200)
+    for angles in (
+        np.stack([yaw, np.zeros(200), other], -1),
+        np.stack([yaw, other, np.full(200, -45.0)], -1),
+    ):
+        got, gaps = palm_angles_batch(palm_rotation(*angles.T))
+        assert np.all(gaps == 0.0)  # found exactly, not by the search for the nearest
+        np.testing.assert_allclose(got, angles, atol=1e-9)
