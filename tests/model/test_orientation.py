@@ -66,3 +66,20 @@ def test_orientations_at_the_lower_bounds_are_reachable_as_they_are():
         got, gaps = palm_angles_batch(palm_rotation(*angles.T))
         assert np.all(gaps == 0.0)  # found exactly, not by the search for the nearest
         np.testing.assert_allclose(got, angles, atol=1e-9)
+
+
+def test_no_local_search_from_the_nearest_found_gets_nearer():
+    from scipy.optimize import minimize
+
+    rotations = Rotation.random(60, random_state=12)
+    angles, gaps = palm_angles_batch(rotations)
+    assert np.count_nonzero(gaps) > 20
+    for k in np.flatnonzero(gaps):
+
+        def gap(a, k=k):
+            return np.degrees((palm_rotation(*a).inv() * rotations[k]).magnitude())
+
+        polished = minimize(
+            gap, angles[k], method="L-BFGS-B", bounds=list(zip(LO, HI, strict=True))
+        )
+        assert polished.fun > gaps[k] - 1e-6
