@@ -32,6 +32,7 @@ lint: $(TOOLS)
 
 test: $(TOOLS) lint
 	bash scripts/ensure-chromium.sh
+	bash scripts/ensure-gltf-validator.sh
 	$(PY) -m pytest $(PYTEST_ARGS)
 
 bench: $(TOOLS)

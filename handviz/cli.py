@@ -25,7 +25,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "record frames from a source (sensor, recording, synthetic) to a .npz file",
     ),
     "model": ("handviz.model.commands", "print the parameters, joints and primitives of the model"),
-    "mesh": ("handviz.model.commands", "write the posed model as GLB, OBJ or PLY"),
+    "mesh": (
+        "handviz.animation.commands",
+        "write the posed model as GLB, OBJ or PLY, or an animation as an animated GLB",
+    ),
+    "animation": (
+        "handviz.animation.commands",
+        "check a keyframe animation file and write its poses sampled at its fps",
+    ),
 }
 
 

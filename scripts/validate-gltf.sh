@@ -5,4 +5,8 @@
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 bash "$here/ensure-gltf-validator.sh" >&2
+if [ ! -d "$here/../.tools/gltf-validator/node_modules/gltf-validator" ]; then
+    echo "the glTF validator is not installed (scripts/ensure-gltf-validator.sh)" >&2
+    exit 2
+fi
 exec node "$here/validate-gltf.cjs" "$@"

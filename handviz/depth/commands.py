@@ -16,10 +16,17 @@ def configure_synth(p: argparse.ArgumentParser) -> None:
         "Render a scripted motion of the model as Kinect v1 depth frames and write a native "
         "recording (.npz) with the ground-truth poses."
     )
-    p.add_argument("--motion", choices=sorted(MOTIONS), default=DEFAULT_MOTION)
-    p.add_argument("--frames", type=_positive_int, default=90, help="number of frames (90)")
+    what = p.add_mutually_exclusive_group()
+    what.add_argument("--motion", choices=sorted(MOTIONS), default=DEFAULT_MOTION)
+    what.add_argument(
+        "--animation",
+        type=Path,
+        metavar="FILE",
+        help="a keyframe animation (JSON) instead: its frames at its fps over its duration",
+    )
+    p.add_argument("--frames", type=_positive_int, help="number of frames (90)")
     p.add_argument("--seed", type=int, default=0, help="seed of the motion and the noise (0)")
-    p.add_argument("--fps", type=_positive_float, default=30.0, help="frame rate (30)")
+    p.add_argument("--fps", type=_positive_float, help="frame rate (30)")
     p.add_argument("--no-noise", action="store_true", help="exact depth, no sensor effects")
     p.add_argument(
         "--no-wall", action="store_true", help="no wall behind (0 = no reading there; smaller)"
@@ -93,26 +100,56 @@ def run_synth(args) -> int:
     effects = KinectNoise(wall_mm=None) if args.no_wall else KinectNoise()
     if args.no_noise:
         effects = effects.sensor_free()
-    with _progress(args.frames, f"synth {args.motion}") as bar:
+    motion, model, name = _synth_motion(args)
+    with _progress(args.frames, f"synth {name}") as bar:
         out = synthesize(
-            args.motion, args.frames, args.seed, noise=effects, fps=args.fps, progress=bar.update
+            motion,
+            args.frames,
+            args.seed,
+            noise=effects,
+            fps=args.fps,
+            model=model,
+            progress=bar.update,
         )
     meta = {
         "generator": f"handviz {__version__} synth",
         "command": _command_line(args),
-        "motion": args.motion,
+        "motion": name,
         "seed": args.seed,
         "noise": not args.no_noise,
         "wall_mm": effects.wall_mm,
     }
+    if model is not None:
+        meta["side"] = model.side  # the hand the ground truth is of
     path = save_recording(args.out, **out, meta=meta)
-    print(f"wrote {path}: {args.frames} frames of {args.motion}, {_size(path)}")
+    print(f"wrote {path}: {args.frames} frames of {name}, {_size(path)}")
     return 0
 
 
+def _synth_motion(args):
+    """What to render: (a motion's name or the poses, the model, a name for the messages).
+    Fills in ``args.frames`` and ``args.fps``: the defaults, or an animation's own."""
+    if args.animation is None:
+        args.frames = 90 if args.frames is None else args.frames
+        args.fps = 30.0 if args.fps is None else args.fps
+        return args.motion, None, args.motion
+    from handviz.animation import load_animation
+    from handviz.model import HandModel
+
+    if args.frames is not None or args.fps is not None:
+        raise ValueError("--frames and --fps come from the animation (its duration and fps)")
+    animation = load_animation(args.animation)
+    poses = animation.frames()
+    args.frames, args.fps = len(poses), animation.fps
+    return poses, HandModel(side=animation.side), args.animation.name
+
+
 def _command_line(args) -> str:
-    parts = [f"handviz synth --motion {args.motion} --frames {args.frames} --seed {args.seed}"]
-    if args.fps != 30.0:
+    if args.animation is not None:  # its frames and fps are its own
+        parts = [f"handviz synth --animation {args.animation.name} --seed {args.seed}"]
+    else:
+        parts = [f"handviz synth --motion {args.motion} --frames {args.frames} --seed {args.seed}"]
+    if args.fps != 30.0 and args.animation is None:
         parts.append(f"--fps {args.fps:g}")
     if args.no_noise:
         parts.append("--no-noise")

@@ -511,10 +511,17 @@ MOTIONS: dict[str, Motion] = {
 DEFAULT_MOTION = "open_to_fist"
 
 
-def motion_thetas(motion: str | Motion, n_frames: int, seed: int = 0, fps: float = 30.0):
-    """The (n, 21) poses of a motion given by name (a key of MOTIONS) or as a function."""
+def motion_thetas(
+    motion: str | Motion | np.ndarray, n_frames: int, seed: int = 0, fps: float = 30.0
+):
+    """The (n, 21) poses of a motion given by name (a key of MOTIONS), as a function, or as
+    the poses themselves (an (n, 21) array, e.g. an animation's frames)."""
     if n_frames < 1:
         raise ValueError(f"n_frames must be >= 1, got {n_frames}")
+    if isinstance(motion, np.ndarray):
+        if len(motion) != n_frames:
+            raise ValueError(f"{len(motion)} poses given for {n_frames} frames")
+        return prepare_thetas(motion)[0]
     if isinstance(motion, str):
         if motion not in MOTIONS:
             raise ValueError(f"unknown motion {motion!r}; choose one of {', '.join(MOTIONS)}")
@@ -532,7 +539,7 @@ class SyntheticScene:
 
     def __init__(
         self,
-        motion: str | Motion = DEFAULT_MOTION,
+        motion: str | Motion | np.ndarray = DEFAULT_MOTION,
         n_frames: int = 90,
         seed: int = 0,
         intrinsics: Intrinsics = KINECT_V1,
@@ -568,7 +575,7 @@ class SyntheticScene:
 
 
 def synthesize(
-    motion: str | Motion = DEFAULT_MOTION,
+    motion: str | Motion | np.ndarray = DEFAULT_MOTION,
     n_frames: int = 90,
     seed: int = 0,
     intrinsics: Intrinsics = KINECT_V1,
@@ -579,6 +586,8 @@ def synthesize(
 ) -> dict[str, np.ndarray]:
     """A synthetic recording: the arrays :func:`save_recording` takes.
 
+    ``motion`` is a motion's name (a key of MOTIONS), a function ``(n_frames, seed, fps)`` of
+    the poses, or the poses themselves, an (n_frames, 21) array.
     Returns ``depth`` (N, H, W) uint16 mm, ``intrinsics`` (the object), ``timestamps`` (N,) s and
     ``theta`` (N, 21) ground truth. ``noise`` True uses :class:`KinectNoise` defaults, False the
     same scene without sensor effects, or pass a :class:`KinectNoise`. ``progress(1)`` is called
