@@ -149,8 +149,8 @@ def _command_line(args) -> str:
         parts = [f"handviz synth --animation {args.animation.name} --seed {args.seed}"]
     else:
         parts = [f"handviz synth --motion {args.motion} --frames {args.frames} --seed {args.seed}"]
-    if args.fps != 30.0 and args.animation is None:
-        parts.append(f"--fps {args.fps:g}")
+        if args.fps != 30.0:
+            parts.append(f"--fps {args.fps:g}")
     if args.no_noise:
         parts.append("--no-noise")
     if args.no_wall:
