@@ -57,6 +57,13 @@ def configure_fit(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--max-frames", type=int, default=None, metavar="N", help="fit the first N")
     p.add_argument(
+        "--side",
+        choices=("right", "left", "auto"),
+        default="auto",
+        help="the hand: right, left, or auto (default: where a fit starts from no pose, both "
+        "are fitted and the one the frame agrees with better is kept)",
+    )
+    p.add_argument(
         "--hand-at",
         type=_pixel,
         metavar="U,V",
@@ -142,6 +149,10 @@ def report_line(path: str, out: Path, summary: dict) -> str:
     if "joint_error_mm" in summary:
         e = summary["joint_error_mm"]
         line += f"; mean joint error {e['mean']:.2f} mm, fingertips {e['fingertips']:.2f} mm"
+    if summary.get("fitted"):
+        verdicts = ", ".join(f"{n} {v}" for v, n in summary["verdicts"].items())
+        sides = ", ".join(f"{n} {s}" for s, n in summary["sides"].items() if n)
+        line += f"; {verdicts} ({sides} hand)"
     return line + f" -> {out}"
 
 
@@ -210,6 +221,7 @@ def run(args: argparse.Namespace) -> int:
             max_frames=args.max_frames,
             sensor=args.sensor,
             hand_at=args.hand_at,
+            side=args.side,
             chunk_frames=chunk_frames,
             overlap=args.overlap,
             resume=args.resume,

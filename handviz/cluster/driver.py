@@ -106,6 +106,7 @@ def fit_recordings(
     max_frames: int | None = None,
     sensor: str | None = None,
     hand_at: tuple[float, float] | None = None,
+    side: str = "auto",
     chunk_frames: int | None = None,
     overlap: int = 0,
     resume: bool = False,
@@ -125,6 +126,7 @@ def fit_recordings(
         "calibrate": calibrate,
         "sensor": sensor,
         "hand_at": hand_at,
+        "side": side,
     }
     run = _Run(engine, options, on_outcome)
     run.plan(recordings, outs, max_frames, chunk_frames, overlap, resume)

@@ -20,6 +20,7 @@ import numpy as np
 from handviz.fitting import FitSettings, Tracker
 from handviz.model import HandModel
 from handviz.pipeline import FrameFit, fit_frames
+from handviz.pipeline.frame import side_options
 
 
 @dataclass(frozen=True)
@@ -99,6 +100,7 @@ def fit_chunk(
     calibrate: bool = False,
     sensor: str | None = None,
     hand_at: tuple[float, float] | None = None,
+    side: str = "auto",
     progress: Callable[[int], None] | None = None,
     initial: np.ndarray | None = None,
 ) -> ChunkResult:
@@ -111,14 +113,16 @@ def fit_chunk(
     started_at, started = time.time(), time.perf_counter()
     cpu_started, thread_started = time.process_time(), time.thread_time()
     settings = settings or FitSettings()
-    model = HandModel()
+    model, sides = side_options(HandModel(), side)
     recording = open_chunk(path, start, stop, sensor)
     if stop > len(recording):
         raise ValueError(f"{path}: chunk [{start}, {stop}) beyond its {len(recording)} frames")
     tracker = None
     if track:  # with ``initial``, as if it had fitted frame start - 1
-        tracker = Tracker(model, settings, calibrate=calibrate, initial_theta=initial)
-    frames = fit_frames(recording, range(start, stop), model, tracker, settings, progress, hand_at)
+        tracker = Tracker(model, settings, calibrate=calibrate, initial_theta=initial, sides=sides)
+    frames = fit_frames(
+        recording, range(start, stop), model, tracker, settings, progress, hand_at, sides
+    )
     wall, cpu = time.perf_counter() - started, time.process_time() - cpu_started
     thread_cpu = time.thread_time() - thread_started
     worker = f"{socket.gethostname()}:{os.getpid()}"

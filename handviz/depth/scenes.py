@@ -357,6 +357,14 @@ def _try_scene(rng: np.random.Generator, options: SceneOptions, kind: str) -> Sc
         theta[0] = -theta[0]
     camera_shapes = _in_camera(shapes)
     intr = sensor.intrinsics
+    # the hand in view: at most one of its joints beyond the image's edge (a real user's hand
+    # may be cut by the edge too, but then no method sees the hand)
+    joints = HandModel(side=side).with_scale(scale).forward(theta).joint_array
+    u = intr.fx * joints[:, 0] / -joints[:, 2] + intr.cx
+    v = intr.fy * -joints[:, 1] / -joints[:, 2] + intr.cy
+    outside = (u < 0) | (u >= intr.width) | (v < 0) | (v >= intr.height) | (joints[:, 2] >= 0)
+    if outside.sum() > 1:
+        return None
     exact, lab = cast(camera_shapes, intr, labels=True)
     # how much of the hand is hidden (by its object, the other arm, the body)
     alone, _ = cast([s for s in camera_shapes if s.label == HAND], intr)

@@ -92,6 +92,12 @@ class SegmentationParams:
     rank_bonus_mm: float = 150.0
     contact_penalty: float = 3.0
     label_weight_mm: float = 150.0
+    #: the forest's turn from arm to hand along the arm overrules the width profile's wrist
+    #: when they lie farther apart than this (mm) and the shares lead by label_turn_margin on
+    #: each side over label_turn_mm
+    labels_overrule_mm: float = 20.0
+    label_turn_mm: float = 30.0
+    label_turn_margin: float = 0.3
     #: a try whose hand part the forest calls hand less than this (mean share) is no hand
     min_hand_share: float = 0.1
     #: the forest reads every other limb pixel (a checkerboard; the rest take their
@@ -99,6 +105,10 @@ class SegmentationParams:
     classify_checkerboard: bool = True
     #: what the forest calls an object or a body leaves the limbs in pieces of this size
     min_other_area_mm2: float = 1200.0
+    min_other_share: float = 0.55
+    #: holes in a hand up to this size (mm^2) are filled (pixels of a palm the forest
+    #: mistook for something else)
+    max_hole_mm2: float = 2500.0
     #: how many hands segment_hands returns at most (one per limb)
     max_hands: int = 4
     #: the expected hand length, wrist to the tip of the middle finger
@@ -281,7 +291,12 @@ class _Coarse:
         if n:
             pitch = d * np.float32(s / f)
             area = np.bincount(pieces.ravel(), weights=(pitch * pitch).ravel(), minlength=n + 1)
-            big = area >= p.min_other_area_mm2
+            # ... and that the forest is sure of (a real palm, flat as a box, can look a
+            # little like one to it)
+            sure = np.maximum(shares[..., OBJECT], shares[..., BODY]).ravel()
+            count = np.maximum(np.bincount(pieces.ravel(), minlength=n + 1), 1)
+            mean = np.bincount(pieces.ravel(), weights=sure, minlength=n + 1) / count
+            big = (area >= p.min_other_area_mm2) & (mean >= p.min_other_share)
             big[0] = False
             other = big[pieces]
         noise = ((self.cls == OBJECT) | (self.cls == BODY)) & ~other
@@ -380,7 +395,7 @@ def _principal_axis(pts: np.ndarray) -> tuple[np.ndarray, float]:
     return v[:, 2], float(np.sqrt(w[2] / max(w[1], 1e-9)))
 
 
-_RANK = {"narrowing": 2, "fallback": 1, "none": 0}
+_RANK = {"narrowing": 2, "labels": 2, "fallback": 1, "none": 0}
 
 
 def _measure(coarse: _Coarse, vv: np.ndarray, uu: np.ndarray, pts: np.ndarray, how: str, p):
@@ -464,6 +479,11 @@ def _find_hand(
         side_dir = np.cross(axis, tip / np.linalg.norm(tip))
         side_dir /= max(np.linalg.norm(side_dir), 1e-9)
         cut_at, how, palm_w = _wrist_from_profile(along[prof], _dot(across[prof], side_dir), p)
+        # where the forest's pixels turn from arm to hand, if it sees that clearly: a cut
+        # there when the width profile's is elsewhere (a thumb's gap taken for the wrist)
+        turn = _label_turn(coarse, vv[near], uu[near], along[near], p)
+        if turn is not None and abs(turn - cut_at) > p.labels_overrule_mm:
+            cut_at, how = turn, f"labels (arm to hand; the profile said {how})"
         info.update(axis_elongation=round(elong, 2), palm_width_mm=round(palm_w, 1))
         if palm_w < p.min_palm_width_mm:
             how = "none (too narrow for a palm)"
@@ -493,6 +513,52 @@ def _find_hand(
         return found, {**info, "rejected": "the forest sees too little hand in it"}
     info["score"] = score
     return found, info
+
+
+def _filled(coarse: _Coarse, found, intr: Intrinsics, p):
+    """The hand with its small holes filled: pixels enclosed by it that the forest called an
+    object or a body by mistake (noise on a palm), smaller than ``max_hole_mm2``."""
+    vv, uu, pts, tip, axis, cut_at = found
+    v0, u0 = int(vv.min()), int(uu.min())
+    mask = np.zeros((int(vv.max()) - v0 + 1, int(uu.max()) - u0 + 1), dtype=bool)
+    mask[vv - v0, uu - u0] = True
+    holes, n = ndi.label(ndi.binary_fill_holes(mask) & ~mask, structure=_CROSS)
+    if n == 0:
+        return found
+    hv, hu = np.nonzero(holes)
+    depth = coarse.d[hv + v0, hu + u0]
+    pitch = coarse.mm_per_px[hv + v0, hu + u0].astype(float)
+    area = np.bincount(holes[hv, hu], weights=pitch**2, minlength=n + 1)
+    keep = (area[holes[hv, hu]] <= p.max_hole_mm2) & (depth > p.min_depth_mm)
+    if not keep.any():
+        return found
+    hv, hu = hv[keep] + v0, hu[keep] + u0
+    hp = _coarse_points(coarse.d, hv, hu, intr, coarse.s)
+    return (np.r_[vv, hv], np.r_[uu, hu], np.concatenate([pts, hp]), tip, axis, cut_at)
+
+
+def _label_turn(coarse: _Coarse, vv, uu, along: np.ndarray, p) -> float | None:
+    """Where along the arm's axis (0 at the tip, negative towards the elbow) the forest's
+    pixels turn from arm to hand, if they do so clearly: arm on one side, hand on the other,
+    each by a clear margin of shares, over the ``label_turn_mm`` either side."""
+    b = p.profile_bin_mm
+    k = np.maximum((-along / b).astype(int), 0)
+    n = int(k.max()) + 1
+    count = np.maximum(np.bincount(k, minlength=n), 1)
+    hand = np.bincount(k, weights=coarse.hand_share[vv, uu], minlength=n) / count
+    arm = np.bincount(k, weights=coarse.arm_share[vv, uu], minlength=n) / count
+    lead = hand - arm  # > 0 hand, < 0 arm; bin 0 at the tip
+    span = max(int(p.label_turn_mm / b), 1)
+    # bin i is the turn (free to hold either); the span before it hand, the span after it arm
+    for i in range(span, n - span - 1):
+        if (lead[i - span : i] > p.label_turn_margin).all() and (
+            lead[i + 1 : i + 1 + span] < -p.label_turn_margin
+        ).all():
+            # where the lead crosses zero, between the bins' centres around the turn
+            a, c = (lead[i - 1], lead[i]) if lead[i] < 0 else (lead[i], lead[i + 1])
+            j = i - 1 if lead[i] < 0 else i
+            return -((j + 0.5 + a / (a - c)) * b)
+    return None
 
 
 def _with_small_pieces(
@@ -683,7 +749,7 @@ def segment_hands(
     ranked = sorted(best.values(), key=lambda t: -t[0])[: p.max_hands]
     hands = []
     for _, found, info in ranked:
-        found = _with_small_pieces(coarse, found, intr, p, cut_parts)
+        found = _filled(coarse, _with_small_pieces(coarse, found, intr, p, cut_parts), intr, p)
         try:
             hands.append(_refine(frame, coarse, found, p, {**info, "candidates": tried}))
         except SegmentationError:

@@ -9,10 +9,11 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from handviz.fitting.energies import build_energy
-from handviz.fitting.observation import observe
-from handviz.fitting.results import FitError, FitResult, make_result
+from handviz.fitting.observation import check_points, observe
+from handviz.fitting.results import FitError, FitResult, make_result, trust
 from handviz.fitting.search import global_search
 from handviz.fitting.settings import FitSettings
+from handviz.fitting.sides import mirror_depth, mirror_points, mirror_result, mirror_theta
 from handviz.fitting.solvers import gauss_newton
 from handviz.model import HandModel
 from handviz.model.jacobians import model_data
@@ -35,13 +36,33 @@ def fit_frame(
     depth: object = None,
     init: Mapping[str, float] | Sequence[float] | np.ndarray | None = None,
     settings: FitSettings | None = None,
+    sides: Sequence[str] | None = None,
 ) -> FitResult:
-    """Fit the 21 parameters to one frame's points (P, 3), world mm.
+    """Fit the 21 parameters to one frame's points (P, 3), world mm, with a hand of the model's
+    side (a left hand as the right hand's mirror image, :mod:`handviz.fitting.sides`).
 
     ``depth``: the segmented depth image with intrinsics (for the model-to-data term); without
     it the term uses an image made from the points. ``init``: a starting pose (mapping or 21
-    values); None searches globally. Raises FitError for an empty or tiny point cloud.
+    values); None searches globally. ``sides``: the hands it may be, e.g. ("right", "left"):
+    each is fitted and the more trusted fit returned (by its quality verdict, then its energy).
+    Raises FitError for an empty or tiny point cloud.
     """
+    if sides is not None and len(sides) > 1:
+        fits = [
+            fit_frame(points, model.with_side(side), depth=depth, init=init, settings=settings)
+            for side in sides
+        ]
+        return min(fits, key=trust)
+    if model.is_left:  # the right hand's fit of the mirrored frame (handviz.fitting.sides)
+        start = None if init is None else mirror_theta(as_initial_pose(init))
+        right = fit_frame(
+            mirror_points(check_points(points, 1)),
+            model.with_side("right"),
+            depth=mirror_depth(depth),
+            init=start,
+            settings=settings,
+        )
+        return mirror_result(right, "left")
     started = time.perf_counter()
     settings = settings or FitSettings()
     data = model_data(model)

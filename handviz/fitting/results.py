@@ -145,6 +145,15 @@ def is_failure(residuals: Residuals, settings: FailureSettings) -> bool:
     )
 
 
+_RANK = {"ok": 0, "doubtful": 1, "failed": 2}
+
+
+def trust(result: FitResult) -> tuple[int, float]:
+    """What orders fits of one frame, most trusted first: the verdict, then the energy (the
+    energies of two fits of the same points are comparable)."""
+    return (_RANK[result.verdict], result.energy)
+
+
 def make_result(
     data: ModelData,
     theta: np.ndarray,

@@ -70,6 +70,9 @@ class TrackingSettings(Knobs):
     #: points near the next finger, not far)
     finger_check_mm: float = 8.0
     finger_check_share: float = 0.04
+    #: a fit whose quality verdict is not ok searches anew, but not again for this many frames
+    #: (a hard pose can stay doubtful for a while: tracking must keep its speed)
+    doubtful_retry_frames: int = 15
 
     def check(self) -> None:
         if not 0.0 < self.recent_weight <= 1.0:

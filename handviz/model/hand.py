@@ -83,8 +83,16 @@ class HandModel:
         return HandModel(self.geometry.scaled(scale), self.side)
 
     def with_side(self, side: Side) -> HandModel:
-        """The same hand, right or left (itself if it is that side already)."""
-        return self if side == self.side else HandModel(self.geometry, side)
+        """The same hand, right or left (itself if it is that side already; the other side's
+        model is made once and kept, so caches keyed by the model stay warm)."""
+        if side == self.side:
+            return self
+        twin = getattr(self, "_twin", None)
+        if twin is None:
+            twin = HandModel(self.geometry, side)
+            twin._twin = self
+            self._twin = twin
+        return twin
 
     def rest_joints(self) -> dict[str, np.ndarray]:
         rest = self._k.rest_joints

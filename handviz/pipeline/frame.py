@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from handviz.depth.frames import DepthFrame
@@ -30,14 +32,17 @@ def fit_depth_frame(
     tracker: Tracker | None,
     settings: FitSettings | None = None,
     near: tuple[float, float] | None = None,
+    sides: Sequence[str] | None = None,
 ) -> FitResult:
     """Segment one depth frame and fit it: by the tracker when tracking, else from no pose.
 
     ``near`` (u, v): the pixel where the hand is (the user pointed at it); the segmentation
-    takes the hand there. Raises FitError or SegmentationError when the frame holds no hand to
-    fit (or none at ``near``).
+    takes the hand there. ``sides`` (without a tracker): the hands it may be, the more trusted
+    fit kept (a tracker has its own). Raises FitError or SegmentationError when the frame holds
+    no hand to fit (or none at ``near``).
     """
-    return fit_segment(frame, segment_hand(frame, near=near), model, tracker, settings)
+    segment = segment_hand(frame, near=near)
+    return fit_segment(frame, segment, model, tracker, settings, sides)
 
 
 def fit_segment(
@@ -46,12 +51,27 @@ def fit_segment(
     model: HandModel,
     tracker: Tracker | None,
     settings: FitSettings | None = None,
+    sides: Sequence[str] | None = None,
 ) -> FitResult:
-    """Fit a frame's segmented hand: by the tracker when tracking, else from no pose."""
+    """Fit a frame's segmented hand: by the tracker when tracking, else from no pose (with each
+    of ``sides``, the more trusted kept)."""
     depth = segmented_depth(segment, frame.intrinsics)
     if tracker is not None:
         return tracker.update(segment.points, depth)
-    return fit_frame(segment.points, model, depth=depth, settings=settings)
+    return fit_frame(segment.points, model, depth=depth, settings=settings, sides=sides)
+
+
+#: what ``side`` may be in the pipeline: a hand, or "auto" (both tried, the more trusted kept)
+SIDE_CHOICES = ("right", "left", "auto")
+
+
+def side_options(model: HandModel, side: str) -> tuple[HandModel, tuple[str, ...]]:
+    """The model of a side choice and the sides to try: "auto" is both."""
+    if side not in SIDE_CHOICES:
+        raise ValueError(f"side must be one of {', '.join(SIDE_CHOICES)}, got {side!r}")
+    if side == "auto":
+        return model, ("right", "left")
+    return model.with_side(side), (side,)
 
 
 def hand_pixel(segment: HandSegment, intrinsics) -> tuple[float, float]:

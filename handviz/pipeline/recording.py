@@ -23,9 +23,10 @@ from handviz.depth.recordings import open_recording
 from handviz.depth.segmentation import SegmentationError, segment_hand
 from handviz.files import write_atomic
 from handviz.fitting import FitError, FitResult, FitSettings, Tracker
+from handviz.fitting.quality import VERDICTS
 from handviz.model import HandModel
 from handviz.model.fingers import FINGERTIPS, JOINT_NAMES
-from handviz.pipeline.frame import fit_segment, hand_pixel
+from handviz.pipeline.frame import fit_segment, hand_pixel, side_options
 
 FILE_VERSION = 1
 #: the fingertips' rows in a (20, 3) joint array
@@ -65,6 +66,16 @@ def ground_truth(recording, frame, index: int) -> np.ndarray | None:
     return None if theta is None else np.asarray(theta, dtype=float)
 
 
+def truth_side(recording, index: int) -> str:
+    """The side of a recording's ground truth at a frame: its meta says (``side``, or each
+    frame's in ``frames``), else right."""
+    meta = getattr(recording, "meta", None) or {}
+    frames = meta.get("frames")
+    if isinstance(frames, list) and index < len(frames) and isinstance(frames[index], dict):
+        return str(frames[index].get("side", meta.get("side", "right")))
+    return str(meta.get("side", "right"))
+
+
 def fit_frames(
     recording,
     indices: Sequence[int],
@@ -73,12 +84,14 @@ def fit_frames(
     settings: FitSettings,
     progress: Callable[[int], None] | None = None,
     hand_at: tuple[float, float] | None = None,
+    sides: Sequence[str] | None = None,
 ) -> list[FrameFit]:
     """Fit the frames ``indices`` of a recording in order: by ``tracker`` when given (each
     frame from the previous fit), else each from no pose. ``progress(done)`` after each frame.
     Where the recording has ground truth, each fit's joint errors are measured against it.
     ``hand_at`` (u, v): the pixel of the hand in the first frame (the user pointed at it);
-    each later frame looks for the hand where the previous one found it."""
+    each later frame looks for the hand where the previous one found it. ``sides`` (without a
+    tracker): the hands each frame may be (a tracker knows its own)."""
     out: list[FrameFit] = []
     near = hand_at
     for done, index in enumerate(indices, start=1):
@@ -87,14 +100,15 @@ def fit_frames(
             segment = segment_hand(frame, near=near)
             if hand_at is not None:
                 near = hand_pixel(segment, frame.intrinsics)
-            result = fit_segment(frame, segment, model, tracker, settings)
+            result = fit_segment(frame, segment, model, tracker, settings, sides)
         except (FitError, SegmentationError) as exc:  # no hand in this frame
             out.append(FrameFit(index, error=str(exc)))
         else:
             truth = ground_truth(recording, frame, index)
             err = None
             if truth is not None:
-                err = np.linalg.norm(result.joints - model.forward_batch(truth[None])[0], axis=1)
+                hand = model.with_side(truth_side(recording, index))
+                err = np.linalg.norm(result.joints - hand.forward_batch(truth[None])[0], axis=1)
             out.append(FrameFit(index, fit=result, joint_error_mm=err))
         if progress is not None:
             progress(done)
@@ -112,6 +126,7 @@ def fit_recording(
     max_frames: int | None = None,
     sensor: str | None = None,
     hand_at: tuple[float, float] | None = None,
+    side: str = "auto",
 ) -> dict:
     """Fit every frame of a recording; returns the content of its fit file.
 
@@ -119,16 +134,17 @@ def fit_recording(
     otherwise every frame is searched on its own, from no initial pose. ``calibrate``: calibrate
     the hand's scale on the first frame. ``progress(done, total)`` is called after each frame.
     ``sensor`` names the camera of an image folder without ``intrinsics.json`` (e.g. "sr305").
-    ``hand_at`` (u, v): where the hand is in the first frame (see :func:`fit_frames`).
+    ``hand_at`` (u, v): where the hand is in the first frame (see :func:`fit_frames`). ``side``:
+    right, left, or auto (both tried where a fit starts from no pose, the more trusted kept).
     """
     settings = settings or FitSettings()
-    model = model or HandModel()
+    model, sides = side_options(model or HandModel(), side)
     recording = open_recording(path, sensor=sensor)
     total = len(recording) if max_frames is None else min(len(recording), max_frames)
-    tracker = Tracker(model, settings, calibrate=calibrate) if track else None
+    tracker = Tracker(model, settings, calibrate=calibrate, sides=sides) if track else None
     started = time.perf_counter()
     report = None if progress is None else (lambda done: progress(done, total))
-    frames = fit_frames(recording, range(total), model, tracker, settings, report, hand_at)
+    frames = fit_frames(recording, range(total), model, tracker, settings, report, hand_at, sides)
     return file_content(path, frames, track, calibrate, settings, started)
 
 
@@ -159,6 +175,9 @@ def summarize(path, frames, results, errors, track, calibrate, settings, started
         "failed": len(frames) - fitted,
         "converged": sum(r.converged for r in results),
         "recovered": sum(r.recovered for r in results),
+        # how far to trust the fits: each frame's quality verdict (handviz.fitting.quality)
+        "verdicts": {v: sum(r.verdict == v for r in results) for v in VERDICTS},
+        "sides": {s: sum(r.side == s for r in results) for s in ("right", "left")},
         "wall_time_s": round(time.perf_counter() - started, 3),
     }
     if fitted:
