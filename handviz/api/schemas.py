@@ -73,7 +73,9 @@ _SCALE_DOC = (
 )
 
 
-class _HandOptions(BaseModel):
+class HandOptions(BaseModel):
+    """What every pose request may say about the hand: clamping, another geometry, a scale."""
+
     # strict: "clamp": "yes" or "scale": "1.2" are mistakes to report, not to guess at
     model_config = ConfigDict(extra="forbid", strict=True)
     clamp: bool = Field(False, description="clamp values into their ranges instead of an error")
@@ -81,7 +83,7 @@ class _HandOptions(BaseModel):
     scale: Scale | None = Field(None, description=_SCALE_DOC)
 
 
-class FKRequest(_HandOptions):
+class FKRequest(HandOptions):
     """One pose for forward kinematics."""
 
     model_config = ConfigDict(
@@ -99,7 +101,7 @@ class MeshRequest(FKRequest):
     format: Literal[tuple(MESH_FORMATS)] = Field("glb", description="the mesh file format")
 
 
-class FKBatchRequest(_HandOptions):
+class FKBatchRequest(HandOptions):
     """Many poses, each 21 numbers in the seed's order."""
 
     model_config = ConfigDict(

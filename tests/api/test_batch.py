@@ -77,14 +77,14 @@ def test_batch_shapes_are_checked(client):
 def test_batch_pauses_the_collector_only_while_it_runs(client):
     import gc
 
-    from handviz.api.service import _gc_paused
+    from handviz.api.gc_control import gc_paused
 
     assert gc.isenabled()
     assert client.post("/fk/batch", json={"thetas": [[0.0] * 21] * 10}).status_code == 200
     assert gc.isenabled()
     # overlapping pauses (batches in several threads): on again only when the last one ends
-    with _gc_paused():
-        with _gc_paused():
+    with gc_paused():
+        with gc_paused():
             assert not gc.isenabled()
         assert not gc.isenabled()
     assert gc.isenabled()

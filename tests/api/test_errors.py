@@ -151,7 +151,7 @@ def test_body_too_large_is_413_declared_or_streamed():
 
 
 def test_body_limit_on_a_real_server_keeps_serving(http, app):
-    limit = app.state.max_body_bytes
+    limit = app.state.limits.max_body_bytes
     big = b"[" + b"0," * (limit // 2) + b"0]"
     r = http.post("/fk/batch", content=big, headers={"content-type": "application/json"})
     check_error(r, 413, "too_large", str(limit))

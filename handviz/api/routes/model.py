@@ -1,0 +1,72 @@
+"""GET /model (the model's description) and GET /health."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+from pydantic_core import to_json
+from starlette.responses import Response
+
+from handviz import __version__
+from handviz.api import schemas
+from handviz.api.state import AppLimits, Hands
+from handviz.model import PARAMETERS, HandModel
+from handviz.model.geometry import JOINT_NAMES, SEGMENT_NAMES
+from handviz.model.parameters import DIP_PER_PIP, PARAMETER_NAMES
+
+router = APIRouter()
+
+CONVENTIONS = schemas.Conventions(
+    frame="right-handed world frame: x right, y up, z towards the camera",
+    units={"length": "mm", "angle": "deg"},
+    rest_pose=(
+        "wrist at the origin, fingers straight along +y, palm facing +z; along +x the fingers "
+        "are little, ring, middle, index, thumb (a right hand)"
+    ),
+    camera_to_world="(x, y, z)_world = (X, -Y, -Z)_camera (OpenCV camera frame, mm)",
+    palm_rotation=(
+        "Ry(pitch) Rx(yaw) Rz(roll); SciPy Rotation.from_euler('zxy', [roll, yaw, pitch])"
+    ),
+    dip_per_pip=DIP_PER_PIP,
+    parameter_order=list(PARAMETER_NAMES),
+)
+
+_HEALTH = to_json({"status": "ok", "version": __version__})
+
+
+def model_description(model: HandModel, limits: schemas.Limits) -> bytes:
+    return to_json(
+        {
+            "parameters": [
+                {
+                    "name": p.name,
+                    "unit": p.unit,
+                    "min": p.min,
+                    "max": p.max,
+                    "meaning": p.meaning,
+                    "group": p.group,
+                }
+                for p in PARAMETERS
+            ],
+            "joint_names": list(JOINT_NAMES),
+            "segment_names": list(SEGMENT_NAMES),
+            "geometry": model.geometry.model_dump(mode="json"),
+            "primitives": [p.as_dict() for p in model.primitives()],
+            "rest_joints": {k: v.tolist() for k, v in model.rest_joints().items()},
+            "conventions": CONVENTIONS.model_dump(),
+            "limits": limits.model_dump(),
+        }
+    )
+
+
+@router.get("/health", response_model=schemas.HealthResponse, summary="liveness check")
+async def health() -> Response:
+    return Response(_HEALTH, media_type="application/json")
+
+
+@router.get(
+    "/model",
+    response_model=schemas.ModelResponse,
+    summary="the 21 parameters, joint and segment names, default geometry, conventions",
+)
+async def describe_model(hands: Hands, limits: AppLimits) -> Response:
+    return Response(model_description(hands.default, limits), media_type="application/json")

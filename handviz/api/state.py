@@ -1,0 +1,56 @@
+"""What the routes take from their app (FastAPI dependencies on ``app.state``): the hands and the
+limits. The routers are module-level and shared by every app; each app keeps its own state."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Annotated
+
+from fastapi import Depends, FastAPI
+from starlette.requests import Request
+
+from handviz.api import schemas
+from handviz.model import HandGeometry, HandModel
+
+
+class HandCache:
+    """The default hand, and other hands (a posted geometry or scale), cached by their JSON."""
+
+    def __init__(self, model: HandModel):
+        self.default = model
+        self._default_json = model.geometry.model_dump_json()
+        self._cached = lru_cache(maxsize=32)(self._build)
+
+    @staticmethod
+    def _build(geometry_json: str) -> HandModel:
+        return HandModel(HandGeometry.model_validate_json(geometry_json))
+
+    def for_request(self, req: schemas.HandOptions) -> HandModel:
+        """The hand a request asks for (its ``geometry`` and ``scale``; default: the app's)."""
+        if req.geometry is None and req.scale is None:
+            return self.default
+        geometry = req.geometry if req.geometry is not None else self.default.geometry
+        if req.scale is not None:
+            geometry = geometry.scaled(req.scale)  # the schema checked the scale's range
+        key = geometry.model_dump_json()
+        return self.default if key == self._default_json else self._cached(key)
+
+
+def install_state(app: FastAPI, model: HandModel, limits: schemas.Limits) -> None:
+    app.state.hands = HandCache(model)
+    app.state.limits = limits
+
+
+# async: FastAPI would run a plain function in its thread pool, a hop per request
+async def _hands(request: Request) -> HandCache:
+    return request.app.state.hands
+
+
+async def _limits(request: Request) -> schemas.Limits:
+    return request.app.state.limits
+
+
+#: A route's parameter for the app's hands: ``async def fk(request, hands: Hands)``.
+Hands = Annotated[HandCache, Depends(_hands)]
+#: A route's parameter for the app's limits (batch size, body size).
+AppLimits = Annotated[schemas.Limits, Depends(_limits)]
