@@ -86,20 +86,30 @@ def _loc_text(loc: tuple) -> str:
     return ".".join(str(part) for part in loc) or "body"
 
 
+#: Error types raised by our own schema validators that are also the answer's stable code.
+_OWN_CODES = {"unknown_preset"}
+
+
+def _short(text: str) -> str:
+    return text if len(text) <= _MAX_DETAIL // 4 else text[: _MAX_DETAIL // 4] + "..."
+
+
 def validation_error(exc: ValidationError) -> ApiError:
-    """A pydantic error as 400 (not JSON at all) or 422 (JSON of the wrong shape)."""
+    """A pydantic error as 400 (not JSON at all) or 422 (JSON of the wrong shape, or one of
+    :data:`_OWN_CODES`, e.g. an unknown preset)."""
     items = exc.errors(include_url=False, include_input=False, include_context=False)
     if any(e["type"] == "json_invalid" for e in items):
         msg = next(e["msg"] for e in items if e["type"] == "json_invalid")
         return ApiError(400, "invalid_json", f"the body is not valid JSON: {msg}")
     errors = [
-        {"loc": [str(p) if not isinstance(p, int) else p for p in e["loc"]], "msg": e["msg"],
-         "type": e["type"]}
+        {"loc": [str(p) if not isinstance(p, int) else p for p in e["loc"]],
+         "msg": _short(e["msg"]), "type": e["type"]}
         for e in items[:20]
     ]  # fmt: skip
     words = "; ".join(f"{_loc_text(e['loc'])}: {e['msg']}" for e in items[:3])
     more = f" (and {len(items) - 3} more)" if len(items) > 3 else ""
-    return ApiError(422, "invalid_request", f"{words}{more}", errors=errors)
+    code = items[0]["type"] if items[0]["type"] in _OWN_CODES else "invalid_request"
+    return ApiError(422, code, f"{words}{more}", errors=errors)
 
 
 _STATUS_CODES = {404: "not_found", 405: "method_not_allowed"}

@@ -1,22 +1,32 @@
 """Request and response bodies of the REST service (pydantic), as the OpenAPI schema shows them.
 
 A pose has the project's one shape: ``{"theta": {"pip_I": 45, ...}}`` (name-keyed, missing
-names are 0) or ``{"theta": [21 numbers in the seed's order]}``. The schemas here check only the
-outer shape; the values are checked by :mod:`handviz.model.parameters` (``prepare_theta``), so an
-error names the parameter, its value and its range exactly as the Python API does.
+names are 0) or ``{"theta": [21 numbers in the seed's order]}``, or a preset's name
+(``{"theta": "fist"}``). The schemas here check only the outer shape and the preset's name; the
+values are checked by :mod:`handviz.model.parameters` (``prepare_theta``), so an error names the
+parameter, its value and its range exactly as the Python API does.
 """
 
 from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, PlainValidator, StrictFloat, WithJsonSchema
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    FailFast,
+    Field,
+    PlainValidator,
+    StrictFloat,
+    WithJsonSchema,
+)
 from pydantic_core import PydanticCustomError
 
 from handviz.model import PARAMETERS, HandGeometry
 from handviz.model.geometry import JOINT_NAMES, SEGMENT_NAMES
 from handviz.model.mesh import MESH_FORMATS
-from handviz.model.parameters import N_PARAMETERS, PARAMETER_NAMES
+from handviz.model.parameters import N_PARAMETERS, PARAMETER_NAMES, ParameterError
+from handviz.model.presets import PRESETS, preset_name
 
 _ORDER = " ".join(PARAMETER_NAMES)
 
@@ -40,27 +50,46 @@ _THETA_LIST = {
     "minItems": N_PARAMETERS,
     "maxItems": N_PARAMETERS,
 }
+_PRESET_NAME = {
+    "type": "string",
+    "title": "PresetName",
+    "description": "a preset's name (GET /model lists them): its finger pose, the wrist at the "
+    "origin in the rest orientation; case, '_' and '-' do not matter (open_hand)",
+    "enum": list(PRESETS),
+}
 _THETA_DOC = (
-    "A pose: an object {name: value} (missing names are 0) or 21 numbers in the seed's order. "
-    "Values outside their ranges are an error unless `clamp` is true."
+    "A pose: an object {name: value} (missing names are 0), 21 numbers in the seed's order, or a "
+    "preset's name. Values outside their ranges are an error unless `clamp` is true."
 )
 
 
-def _pose_shape(value: Any) -> dict | list:
-    # Only the outer shape here: names, types and ranges are prepare_theta's job (one place).
+def _pose_shape(value: Any) -> dict | list | str:
+    # Only the outer shape and a preset's name here: parameter names, types and ranges are
+    # prepare_theta's job (one place).
     if isinstance(value, dict | list):
         return value
+    if isinstance(value, str):
+        try:
+            return preset_name(value)
+        except ParameterError as exc:
+            # the model's words, with a long name cut short: the list of presets must show
+            short = value if len(value) <= 40 else value[:40] + "..."
+            why = str(exc).replace(repr(value), repr(short), 1)
+            raise PydanticCustomError("unknown_preset", "{why}", {"why": why}) from None
     raise PydanticCustomError(
         "pose_shape",
-        "theta must be an object {name: number} or a list of 21 numbers, got {kind}",
+        "a pose is an object {name: number}, a list of 21 numbers or a preset's name, got {kind}",
         {"kind": type(value).__name__},
     )
 
 
+#: One pose in a request: name-keyed, 21 numbers, or a preset's name.
 Theta = Annotated[
-    dict | list,
+    dict | list | str,
     PlainValidator(_pose_shape),
-    WithJsonSchema({"anyOf": [_THETA_BY_NAME, _THETA_LIST], "description": _THETA_DOC}),
+    WithJsonSchema(
+        {"anyOf": [_THETA_BY_NAME, _THETA_LIST, _PRESET_NAME], "description": _THETA_DOC}
+    ),
 ]
 
 # The same constraint as HandGeometry.scale (one definition, in the model).
@@ -102,24 +131,26 @@ class MeshRequest(FKRequest):
 
 
 class FKBatchRequest(HandOptions):
-    """Many poses, each 21 numbers in the seed's order."""
+    """Many poses, each in any of the shapes of a pose, mixed freely."""
 
     model_config = ConfigDict(
-        json_schema_extra={"examples": [{"thetas": [[0.0] * N_PARAMETERS, [0.0] * N_PARAMETERS]}]}
+        json_schema_extra={
+            "examples": [{"thetas": [[0.0] * N_PARAMETERS, {"pip_I": 45, "mcp_x_M": 30}, "fist"]}]
+        }
     )
-    thetas: list[
-        Annotated[
-            list[StrictFloat],
-            WithJsonSchema(
-                {
-                    "type": "array",
-                    "items": {"type": "number"},
-                    "minItems": N_PARAMETERS,
-                    "maxItems": N_PARAMETERS,
-                }
-            ),
-        ]
-    ] = Field(min_length=1, description=f"poses, each the 21 values in the seed's order: {_ORDER}")
+    thetas: list[Theta] = Field(
+        min_length=1,
+        description="poses, each an object {name: value} (missing names are 0), the 21 values "
+        f"in the seed's order ({_ORDER}) or a preset's name",
+    )
+
+
+class FKBatchOfLists(HandOptions):
+    """The common batch, every pose 21 numbers: validated by pydantic-core alone, with no Python
+    call per pose (the fast path; :class:`FKBatchRequest` is the documented, general form)."""
+
+    # FailFast: a batch with names gives up at its first one, not after collecting N errors
+    thetas: Annotated[list[list[StrictFloat]], FailFast()] = Field(min_length=1)
 
 
 # a list of 3 rather than a tuple: schemathesis mis-reads the tuple's prefixItems when nested
@@ -180,8 +211,16 @@ class Limits(BaseModel):
     max_body_bytes: int = Field(description="largest request body")
 
 
+class PresetInfo(BaseModel):
+    name: str = Field(description='the name to give as a pose: {"theta": name}')
+    theta: dict[str, float] = Field(
+        description="the finger parameters it sets (degrees); every other parameter is 0"
+    )
+
+
 class ModelResponse(BaseModel):
     parameters: list[ParameterInfo]
+    presets: list[PresetInfo]
     joint_names: list[str]
     segment_names: list[str]
     geometry: HandGeometry
@@ -206,7 +245,9 @@ class ErrorResponse(BaseModel):
     """Every 4xx answer: `detail` says the problem in words, `error` is a stable code."""
 
     detail: str
-    error: str = Field(description="a stable code, e.g. out_of_range, invalid_json, too_large")
+    error: str = Field(
+        description="a stable code, e.g. out_of_range, unknown_preset, invalid_json, too_large"
+    )
     parameter: str | None = None
     value: float | str | None = Field(
         None, description="the value given ('NaN', 'Infinity' and '-Infinity' as strings)"

@@ -37,8 +37,9 @@ DESCRIPTION = """\
 Forward kinematics of the 21-parameter cylinder-cuboid hand (25 DOF, DIP = 2/3 PIP).
 
 * Units: millimetres and degrees. World frame: right-handed, x right, y up, z towards the camera.
-* A pose is `{"theta": {"pip_I": 45, ...}}` (missing names are 0) or `{"theta": [21 numbers]}`
-  in the seed's order; see `GET /model` for names, units and ranges.
+* A pose is `{"theta": {"pip_I": 45, ...}}` (missing names are 0), `{"theta": [21 numbers]}`
+  in the seed's order, or a preset's name, `{"theta": "fist"}`; see `GET /model` for names,
+  units, ranges and the presets. `POST /fk/batch` takes any of them, mixed.
 * Out-of-range values are a 422 naming the parameter, its value and its range, unless
   `"clamp": true`. Every error is JSON: `{"detail": ..., "error": ...}`.
 """

@@ -79,7 +79,8 @@ def test_out_of_range_is_fine_with_clamp_but_nan_is_not(client):
         ({"theta": {"pip_I": None}}, "not_a_number", ["pip_I"]),
         ({"theta": ZEROS[:10] + ["a"] + ZEROS[11:]}, "not_a_number", ["mcp_z_I"]),
         ({"theta": ZEROS[:10] + [[1]] + ZEROS[11:]}, "not_a_number", ["mcp_z_I", "list"]),
-        ({"theta": "pip_I=45"}, "invalid_request", ["theta", "str"]),
+        # a string is a preset's name (issue 16): this one names none
+        ({"theta": "pip_I=45"}, "unknown_preset", ["theta", "'pip_I=45'", "fist", "open hand"]),
         ({"theta": 45}, "invalid_request", ["theta", "int"]),
         ({"theta": None}, "invalid_request", ["theta"]),
         ({"theta": {}, "clamp": "yes"}, "invalid_request", ["clamp"]),

@@ -93,3 +93,21 @@ def test_real_http_answers_equal_python_api(http, model):
     r = http.post("/fk", json={"theta": theta.tolist()})
     assert r.status_code == 200
     assert_same_pose(r.json(), model.forward(theta))
+
+
+def test_each_app_answers_with_its_own_hand_and_limits(client, model):
+    # the routers are shared by every app; the hand and the limits are each app's own state
+    from handviz.api import create_app
+    from tests.api.conftest import TestClient
+
+    big = HandModel().with_scale(1.3)
+    other = TestClient(create_app(big, max_batch=3))
+    theta = random_poses(1, 12)[0].tolist()
+    assert_same_pose(other.post("/fk", json={"theta": theta}).json(), big.forward(theta))
+    assert_same_pose(client.post("/fk", json={"theta": theta}).json(), model.forward(theta))
+    described = other.get("/model").json()
+    assert HandGeometry.model_validate(described["geometry"]) == big.geometry
+    assert described["limits"]["max_batch"] == 3
+    assert client.get("/model").json()["limits"]["max_batch"] == 10_000
+    assert other.post("/fk/batch", json={"thetas": [theta] * 4}).status_code == 413
+    assert client.post("/fk/batch", json={"thetas": [theta] * 4}).status_code == 200

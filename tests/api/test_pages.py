@@ -7,6 +7,7 @@ import re
 import pytest
 
 from handviz.api import create_app
+from handviz.model.presets import PRESETS
 from tests.api.conftest import TestClient
 
 
@@ -64,12 +65,16 @@ def test_openapi_documents_every_body(client):
         assert ref == f"#/components/schemas/{name}"
         assert {"400", "413", "415", "422"} <= set(op["responses"])
     theta = components["FKRequest"]["properties"]["theta"]
-    by_name, as_list = theta["anyOf"]
+    by_name, as_list, by_preset = theta["anyOf"]
     assert (
         len(by_name["properties"]) == 21
         and "[0, 120] deg" in by_name["properties"]["pip_I"]["description"]
     )
     assert as_list["minItems"] == as_list["maxItems"] == 21
+    # a preset's name is a pose too (issue 16): an enum of the presets, the same in a batch
+    assert by_preset["type"] == "string" and by_preset["enum"] == list(PRESETS)
+    assert components["MeshRequest"]["properties"]["theta"] == theta
+    assert components["FKBatchRequest"]["properties"]["thetas"]["items"]["anyOf"] == theta["anyOf"]
     assert "HandGeometry" in components
 
 

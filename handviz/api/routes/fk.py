@@ -6,6 +6,7 @@ import numpy as np
 import orjson
 from fastapi import APIRouter
 from fastapi.concurrency import run_in_threadpool
+from pydantic import ValidationError
 from pydantic_core import to_json
 from starlette.background import BackgroundTask
 from starlette.requests import Request
@@ -18,7 +19,13 @@ from handviz.api.gc_control import gc_paused
 from handviz.api.openapi import BINARY, ERRORS, json_body
 from handviz.api.state import AppLimits, HandCache, Hands
 from handviz.model.geometry import JOINT_NAMES, SEGMENT_NAMES
-from handviz.model.parameters import PARAMETER_NAMES, prepare_thetas
+from handviz.model.parameters import (
+    N_PARAMETERS,
+    PARAMETER_NAMES,
+    ParameterError,
+    as_theta_array,
+    prepare_thetas,
+)
 
 router = APIRouter()
 
@@ -55,7 +62,9 @@ async def fk(request: Request, hands: Hands) -> Response:
     openapi_extra=json_body(schemas.FKBatchRequest),
     summary="joint positions of many poses (at most $max_batch a request)",
     description=(
-        "Up to **$max_batch** poses a request (413 with the limit above it). The answer "
+        "Up to **$max_batch** poses a request (413 with the limit above it), each 21 numbers, "
+        "an object {name: value} or a preset's name, mixed freely; an error names the pose by "
+        "its index. Lists of 21 numbers take the fast path. The answer "
         "holds the joint names once and the joints as an N x 20 x 3 array (mm). With "
         "`Accept: application/octet-stream` the joints come as raw little-endian float64 "
         "(N x 20 x 3, C order; `numpy.frombuffer(body).reshape(-1, 20, 3)`), the shape in "
@@ -87,7 +96,7 @@ def batch_answer(
     """The answer's bytes and headers; the large intermediate objects go into ``garbage``."""
     garbage = [] if garbage is None else garbage
     with gc_paused():
-        req = parse_body(body, schemas.FKBatchRequest)
+        req = _parse_batch(body)
         garbage.append(req)
         if len(req.thetas) > max_batch:
             raise ApiError(
@@ -96,7 +105,7 @@ def batch_answer(
                 f"{len(req.thetas)} poses is more than the limit of {max_batch} a request",
                 limit=max_batch,
             )
-        arr, clamped = prepare_thetas(req.thetas, req.clamp)
+        arr, clamped = prepare_thetas(_theta_array(req), req.clamp)
         joints = hands.for_request(req).forward_batch(arr)  # checks again: vectorised, cheap
         if binary:
             headers = {"X-Handviz-Shape": ",".join(map(str, joints.shape))}
@@ -110,3 +119,30 @@ def batch_answer(
             "clamped": clamped,
         }
         return orjson.dumps(answer, option=orjson.OPT_SERIALIZE_NUMPY), {}
+
+
+def _parse_batch(body: bytes) -> schemas.FKBatchOfLists | schemas.FKBatchRequest:
+    """The batch from its JSON bytes: all lists of numbers in pydantic-core alone if it can be,
+    else the general form (names, presets, mixed), which checks each pose in Python."""
+    try:
+        return schemas.FKBatchOfLists.model_validate_json(body)
+    except ValidationError:
+        return parse_body(body, schemas.FKBatchRequest)
+
+
+def _theta_array(req: schemas.FKBatchOfLists | schemas.FKBatchRequest) -> np.ndarray:
+    """The poses as an array, before the range check; an error names the pose by its index."""
+    if isinstance(req, schemas.FKBatchOfLists):
+        try:
+            # every row as wide as the first: a wrong width is the batch's shape, which
+            # prepare_thetas names
+            return np.asarray(req.thetas, dtype=float)
+        except ValueError:
+            pass  # rows of different lengths: the loop below names the first wrong one
+    arr = np.empty((len(req.thetas), N_PARAMETERS))
+    for i, theta in enumerate(req.thetas):
+        try:
+            arr[i] = as_theta_array(theta)
+        except ParameterError as exc:
+            raise ParameterError(f"pose {i}: {exc}", exc.parameter, exc.value) from None
+    return arr

@@ -12,6 +12,7 @@ from handviz.api.state import AppLimits, Hands
 from handviz.model import PARAMETERS, HandModel
 from handviz.model.geometry import JOINT_NAMES, SEGMENT_NAMES
 from handviz.model.parameters import DIP_PER_PIP, PARAMETER_NAMES
+from handviz.model.presets import PRESETS
 
 router = APIRouter()
 
@@ -47,6 +48,10 @@ def model_description(model: HandModel, limits: schemas.Limits) -> bytes:
                 }
                 for p in PARAMETERS
             ],
+            "presets": [
+                {"name": name, "theta": {k: float(v) for k, v in values.items()}}
+                for name, values in PRESETS.items()
+            ],
             "joint_names": list(JOINT_NAMES),
             "segment_names": list(SEGMENT_NAMES),
             "geometry": model.geometry.model_dump(mode="json"),
@@ -66,7 +71,8 @@ async def health() -> Response:
 @router.get(
     "/model",
     response_model=schemas.ModelResponse,
-    summary="the 21 parameters, joint and segment names, default geometry, conventions",
+    summary="the 21 parameters, the presets, joint and segment names, default geometry, "
+    "conventions, limits",
 )
 async def describe_model(hands: Hands, limits: AppLimits) -> Response:
     return Response(model_description(hands.default, limits), media_type="application/json")
