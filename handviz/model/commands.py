@@ -6,7 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from handviz.model.parameters import PARAMETERS, theta_to_mapping
+from handviz.model.parameters import PARAMETERS, ParameterError, theta_to_mapping
+from handviz.model.presets import PRESETS, preset_name
 
 
 def configure_model(p: argparse.ArgumentParser) -> None:
@@ -17,7 +18,11 @@ def configure_model(p: argparse.ArgumentParser) -> None:
 
 
 def configure_mesh(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--pose", type=Path, help='a pose JSON file ({"theta": {...}} or 21 numbers)')
+    p.add_argument(
+        "--pose",
+        help='a pose JSON file ({"theta": {...}} or 21 numbers) or a preset\'s name (case, _ '
+        "and - do not matter): " + ", ".join(PRESETS),
+    )
     p.add_argument("--geometry", type=Path, help="a geometry JSON file")
     p.add_argument("--clamp", action="store_true", help="clamp out-of-range values")
     p.add_argument("--out", type=Path, required=True, help="output file: .glb, .obj or .ply")
@@ -43,6 +48,20 @@ def load_pose_file(path: Path):
     if not isinstance(data, dict | list):
         raise ValueError(f"pose file {path}: expected a mapping or a list of 21 numbers")
     return data
+
+
+def resolve_pose(value: str):
+    """``--pose``: a file that exists is read as a pose file; otherwise a preset's name."""
+    path = Path(value)
+    if path.exists():
+        return load_pose_file(path)
+    try:
+        return preset_name(value)
+    except ParameterError:
+        raise ValueError(
+            f"--pose {value!r} is neither a pose file (there is no such file) nor a preset's "
+            f"name; the presets are: {', '.join(PRESETS)}"
+        ) from None
 
 
 def run_model(args) -> int:
@@ -83,7 +102,7 @@ def run_mesh(args) -> int:
     from handviz.model.mesh import save_mesh
 
     model = _model(args)
-    theta = load_pose_file(args.pose) if args.pose else {}
+    theta = resolve_pose(args.pose) if args.pose else {}
     pose = model.forward(theta, clamp=args.clamp)
     if pose.clamped:
         print(f"clamped: {', '.join(pose.clamped)}")
