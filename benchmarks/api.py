@@ -1,13 +1,19 @@
-"""REST service speed on loopback: /fk under 64 connections, one connection, and a 10k batch.
+"""REST service speed on loopback: /fk under 64 connections, one connection, and a 10k batch,
+each beside a bare FastAPI peer served the same way.
 
 Goals (issue 3): at least 2,000 requests/s for single-pose POST /fk at 64 concurrent connections
 with zero errors and p99 under 100 ms; a single request under 2 ms at p50 with one connection;
 POST /fk/batch of 10,000 poses in under 100 ms.
 
 The server is the real command (`handviz api`, uvicorn with asyncio and httptools, no access log)
-in its own process. The load comes from wrk where it is installed (Debian's `wrk`), otherwise
-from a small asyncio HTTP/1.1 client here; both keep their connections alive. Load generator and
-server share this machine's cores, so the figures are a lower bound for the server alone.
+in its own process. The peer is a bare FastAPI app with one trivial JSON POST route (FastAPI's own
+body parsing, a two-key answer), served by the same `handviz.api.server.serve` (the same uvicorn
+settings and workers) in a process of its own, loaded by the same client over the same number of
+connections with the same body, its runs interleaved with /fk's. The machine is shared and
+noisy: the ratios to the peer are the figures that stay comparable between runs. The load comes
+from wrk where it is installed (Debian's `wrk`), otherwise from a small asyncio HTTP/1.1 client
+here; both keep their connections alive. Load generator and server share this machine's cores, so
+the figures are a lower bound for the server alone.
 
 Run: python benchmarks/api.py [--duration 10] [--workers 1] [--python-load] [--url URL]
 """
@@ -73,11 +79,38 @@ def check_loopback(url: str) -> tuple[str, int]:
 # -- the server ------------------------------------------------------------------------------
 
 
-def start_server(workers: int) -> tuple[subprocess.Popen, str]:
-    cmd = [sys.executable, "-m", "handviz", "api", "--port", "0", "--workers", str(workers)]
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+BARE_PATH = "/bare"
+
+
+def bare_app():
+    """The peer: a bare FastAPI app with one trivial JSON POST route."""
+    from fastapi import FastAPI
+
+    app = FastAPI()
+
+    @app.post(BARE_PATH)
+    async def bare(payload: dict) -> dict:
+        return {"ok": True, "keys": len(payload)}
+
+    return app
+
+
+def serve_bare(workers: int) -> None:
+    """The peer's process: the service's own serve() and uvicorn settings, another app."""
+    from handviz.api import server
+
+    def ready(url: str) -> None:
+        print(f"bare peer: serving on {url}", flush=True)
+
+    server.serve("benchmarks.api:bare_app", "127.0.0.1", 0, workers=workers, on_ready=ready)
+
+
+def start_server(cmd: list[str], path: str, body: bytes) -> tuple[subprocess.Popen, str]:
+    """Start ``cmd``, read its URL from its first 'serving on' line, wait until ``path``
+    answers 200 (workers may still be importing)."""
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "PYTHONPATH": str(REPO)}
     proc = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, cwd=REPO
     )
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
@@ -86,18 +119,19 @@ def start_server(workers: int) -> tuple[subprocess.Popen, str]:
             url = line.split("serving on ", 1)[1].split()[0]
             break
         if not line and proc.poll() is not None:
-            raise SystemExit(f"handviz api exited with {proc.returncode}")
+            raise SystemExit(f"{' '.join(cmd)} exited with {proc.returncode}")
     else:
-        raise SystemExit("handviz api did not start")
+        raise SystemExit(f"{' '.join(cmd)} did not start")
     host, port = check_loopback(url)
-    while time.monotonic() < deadline:  # workers may still be importing
+    method = "POST" if body else "GET"
+    while time.monotonic() < deadline:
         try:
-            status, _ = request_once(host, port, "GET", "/health", b"")
+            status, _ = request_once(host, port, method, path, body)
             if status == 200:
                 return proc, url
         except OSError:
             time.sleep(0.1)
-    raise SystemExit("handviz api did not answer /health")
+    raise SystemExit(f"{url}{path} did not answer")
 
 
 def stop_server(proc: subprocess.Popen) -> None:
@@ -140,9 +174,9 @@ def request_once(host: str, port: int, method: str, path: str, body: bytes) -> t
         return _read_response(s.makefile("rb"))
 
 
-def one_connection(host: str, port: int, body: bytes, n: int) -> list[float]:
-    """Latencies (s) of n sequential POST /fk on one kept-alive connection."""
-    req = _request_bytes(host, "POST", "/fk", body)
+def one_connection(host: str, port: int, path: str, body: bytes, n: int) -> list[float]:
+    """Latencies (s) of n sequential POSTs on one kept-alive connection."""
+    req = _request_bytes(host, "POST", path, body)
     out = []
     with socket.create_connection((host, port), timeout=30) as s:
         s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
@@ -156,14 +190,14 @@ def one_connection(host: str, port: int, body: bytes, n: int) -> list[float]:
             status, _ = _read_response(f)
             out.append(time.perf_counter() - t)
             if status != 200:
-                raise SystemExit(f"/fk answered {status}")
+                raise SystemExit(f"{path} answered {status}")
     return out
 
 
 # -- load at many connections: wrk, or an asyncio client ----------------------------------------
 
 
-def load_wrk(url: str, body: bytes, connections: int, duration: float) -> dict:
+def load_wrk(url: str, path: str, body: bytes, connections: int, duration: float) -> dict:
     script = (
         'wrk.method = "POST"\n'
         'wrk.headers["Content-Type"] = "application/json"\n'
@@ -179,7 +213,7 @@ def load_wrk(url: str, body: bytes, connections: int, duration: float) -> dict:
     try:
         out = subprocess.run(
             ["wrk", "-t1", f"-c{connections}", f"-d{duration:.0f}s", "--latency", "-s", f.name,
-             url + "/fk"],
+             url + path],
             capture_output=True, text=True, timeout=duration + 60, check=True,
         ).stdout  # fmt: skip
     finally:
@@ -197,8 +231,8 @@ def load_wrk(url: str, body: bytes, connections: int, duration: float) -> dict:
     }
 
 
-async def _load_asyncio(host, port, body, connections, duration) -> dict:
-    req = _request_bytes(host, "POST", "/fk", body)
+async def _load_asyncio(host, port, path, body, connections, duration) -> dict:
+    req = _request_bytes(host, "POST", path, body)
     latencies: list[float] = []
     errors = 0
     stop_at = time.perf_counter() + duration
@@ -235,22 +269,29 @@ async def _load_asyncio(host, port, body, connections, duration) -> dict:
     }
 
 
-def load_python(host, port, body, connections, duration) -> dict:
+def load_python(host, port, path, body, connections, duration) -> dict:
     try:
         import uvloop
 
-        return uvloop.run(_load_asyncio(host, port, body, connections, duration))
+        return uvloop.run(_load_asyncio(host, port, path, body, connections, duration))
     except ImportError:
-        return asyncio.run(_load_asyncio(host, port, body, connections, duration))
+        return asyncio.run(_load_asyncio(host, port, path, body, connections, duration))
 
 
 # -- the 10k batch --------------------------------------------------------------------------------
 
 
+def batch_body(named: bool = False) -> bytes:
+    poses = random_poses(BATCH, 2).tolist()
+    if named:
+        poses = [dict(zip(PARAMETER_NAMES, p, strict=True)) for p in poses]
+    return json.dumps({"thetas": poses}).encode()
+
+
 def batch_times(
-    host: str, port: int, repeats: int, binary: bool = False
+    host: str, port: int, repeats: int, binary: bool = False, named: bool = False
 ) -> tuple[list[float], int, int]:
-    body = json.dumps({"thetas": random_poses(BATCH, 2).tolist()}).encode()
+    body = batch_body(named)
     accept = "Accept: application/octet-stream\r\n" if binary else ""
     req = _request_bytes(host, "POST", "/fk/batch", body, accept)
     times = []
@@ -273,6 +314,15 @@ def line(label: str, value: float, unit: str, goal: str, ratio: float, ok: bool)
     print(f"{label:34s} {value:10.2f} {unit:6s} goal {goal:12s} ratio {ratio:5.2f}  {verdict}")
 
 
+def _stats(latencies_s: list[float]) -> tuple[float, float]:
+    ms = np.array(latencies_s) * 1000
+    return float(np.percentile(ms, 50)), float(np.percentile(ms, 99))
+
+
+def _ratio_row(label: str, fk: float, bare: float, unit: str) -> None:
+    print(f"  {label:30s} {fk:10.2f} {bare:10.2f}  {unit:6s} {fk / bare:6.2f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--duration", type=float, default=10.0, help="seconds of load (default 10)")
@@ -280,47 +330,81 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=1, help="server worker processes")
     ap.add_argument("--python-load", action="store_true", help="use the Python client, not wrk")
     ap.add_argument("--url", help="an already running service on loopback (default: start one)")
+    ap.add_argument("--serve-bare", action="store_true", help=argparse.SUPPRESS)  # the peer
     args = ap.parse_args()
+    if args.serve_bare:
+        serve_bare(args.workers)
+        return
 
     load_before = os.getloadavg()[0]  # other work on the machine skews every figure below
-    proc = None
-    if args.url:
-        url = args.url.rstrip("/")
-    else:
-        proc, url = start_server(args.workers)
-    host, port = check_loopback(url)
     body = fk_body()
+    procs = []
     try:
-        single = np.array(one_connection(host, port, body, 3000)) * 1000
+        if args.url:
+            url = args.url.rstrip("/")
+        else:
+            cmd = [sys.executable, "-m", "handviz", "api", "--port", "0"]
+            proc, url = start_server([*cmd, "--workers", str(args.workers)], "/health", b"")
+            procs.append(proc)
+        bare_cmd = [sys.executable, __file__, "--serve-bare", "--workers", str(args.workers)]
+        proc, bare_url = start_server(bare_cmd, BARE_PATH, body)
+        procs.append(proc)
+        host, port = check_loopback(url)
+        _, bare_port = check_loopback(bare_url)
         use_wrk = shutil.which("wrk") and not args.python_load
-        load = (load_wrk if use_wrk else lambda *a: load_python(host, port, *a[1:]))(
-            url, body, args.connections, args.duration
-        )
+
+        def load(path: str, at: str, at_port: int) -> dict:
+            if use_wrk:
+                return load_wrk(at, path, body, args.connections, args.duration)
+            return load_python(host, at_port, path, body, args.connections, args.duration)
+
+        # interleaved, so that both meet the same noise
+        single = one_connection(host, port, "/fk", body, 3000)
+        bare_single = one_connection(host, bare_port, BARE_PATH, body, 3000)
+        fk_load = load("/fk", url, port)
+        bare_load = load(BARE_PATH, bare_url, bare_port)
         times, sent, received = batch_times(host, port, 5)
         raw_times, _, raw_received = batch_times(host, port, 5, binary=True)
+        named_times, named_sent, _ = batch_times(host, port, 3, named=True)
     finally:
-        if proc:
+        for proc in procs:
             stop_server(proc)
 
-    print(f"server: {url} ({'started here, ' if proc else ''}{args.workers} worker(s)); "
-          f"{os.cpu_count()} cores shared with the load generator; load average before "
-          f"{load_before:.1f}")  # fmt: skip
-    print(f"POST /fk body: {len(body)} bytes (21 named values)")
+    print(f"server: {url} ({'started here, ' if not args.url else ''}{args.workers} worker(s)); "
+          f"peer: {bare_url}; {os.cpu_count()} cores shared with the load generator; load "
+          f"average before {load_before:.1f}")  # fmt: skip
+    print(f"POST /fk body: {len(body)} bytes (21 named values); the peer gets the same body")
     print()
-    print(f"/fk at {args.connections} connections, {args.duration:.0f} s, {load['tool']}: "
-          f"{load['requests']} requests, {load['errors']} errors")  # fmt: skip
-    line("  requests per second", load["rps"], "req/s", ">= 2,000", load["rps"] / GOAL_RPS,
-         load["rps"] >= GOAL_RPS)  # fmt: skip
-    print(f"  {'p50 latency':32s} {load['p50_ms']:10.2f} ms")
-    line("  p99 latency", load["p99_ms"], "ms", "< 100 ms", load["p99_ms"] / GOAL_P99_MS,
-         load["p99_ms"] < GOAL_P99_MS)  # fmt: skip
-    verdict = "met" if load["errors"] == 0 else "NOT MET"
-    print(f"  {'errors':32s} {load['errors']:10d}        goal 0{'':11s} {'':12s}{verdict}")
+    print(f"/fk at {args.connections} connections, {args.duration:.0f} s, {fk_load['tool']}: "
+          f"{fk_load['requests']} requests, {fk_load['errors']} errors")  # fmt: skip
+    line("  requests per second", fk_load["rps"], "req/s", ">= 2,000",
+         fk_load["rps"] / GOAL_RPS, fk_load["rps"] >= GOAL_RPS)  # fmt: skip
+    print(f"  {'p50 latency':32s} {fk_load['p50_ms']:10.2f} ms")
+    line("  p99 latency", fk_load["p99_ms"], "ms", "< 100 ms", fk_load["p99_ms"] / GOAL_P99_MS,
+         fk_load["p99_ms"] < GOAL_P99_MS)  # fmt: skip
+    errors = fk_load["errors"] + bare_load["errors"]
+    verdict = "met" if fk_load["errors"] == 0 else "NOT MET"
+    print(f"  {'errors':32s} {fk_load['errors']:10d}        goal 0{'':11s} {'':12s}{verdict}")
     print()
-    p50, p99 = float(np.percentile(single, 50)), float(np.percentile(single, 99))
+    p50, p99 = _stats(single)
     print(f"/fk on one connection, {len(single)} sequential requests (raw keep-alive socket):")
     line("  p50 latency", p50, "ms", "< 2 ms", p50 / GOAL_SINGLE_P50_MS, p50 < GOAL_SINGLE_P50_MS)
     print(f"  {'p99 latency':32s} {p99:10.2f} ms")
+    print()
+    bare_p50, bare_p99 = _stats(bare_single)
+    print(f"/fk beside the bare peer (POST {BARE_PATH}: a bare FastAPI app, one trivial JSON "
+          "route; same serve(), uvicorn settings, client, connections and body):")  # fmt: skip
+    print(f"  {'':30s} {'/fk':>10s} {'bare':>10s}  {'':6s} {'/fk / bare':>6s}")
+    _ratio_row(f"req/s at {args.connections} connections", fk_load["rps"], bare_load["rps"],
+               "req/s")  # fmt: skip
+    _ratio_row(f"p50 at {args.connections} connections", fk_load["p50_ms"], bare_load["p50_ms"],
+               "ms")  # fmt: skip
+    _ratio_row(f"p99 at {args.connections} connections", fk_load["p99_ms"], bare_load["p99_ms"],
+               "ms")  # fmt: skip
+    _ratio_row("p50 on one connection", p50, bare_p50, "ms")
+    _ratio_row("p99 on one connection", p99, bare_p99, "ms")
+    if errors != fk_load["errors"]:
+        print(f"  the peer had {bare_load['errors']} errors")
     print()
     best, med = min(times) * 1000, statistics.median(times) * 1000
     print(f"/fk/batch of {BATCH} poses: {sent / 1e6:.1f} MB up, {received / 1e6:.1f} MB down, "
@@ -332,6 +416,11 @@ def main() -> None:
           f"{raw_received / 1e6:.1f} MB down):")  # fmt: skip
     line("  best", best, "ms", "< 100 ms", best / GOAL_BATCH_MS, best < GOAL_BATCH_MS)
     line("  median", med, "ms", "< 100 ms", med / GOAL_BATCH_MS, med < GOAL_BATCH_MS)
+    best, med = min(named_times) * 1000, statistics.median(named_times) * 1000
+    print(f"  the same poses name-keyed ({named_sent / 1e6:.1f} MB up; no goal, the pose-by-pose "
+          f"path), best and median of {len(named_times)}:")  # fmt: skip
+    print(f"  {'best':32s} {best:10.2f} ms")
+    print(f"  {'median':32s} {med:10.2f} ms")
 
 
 if __name__ == "__main__":
