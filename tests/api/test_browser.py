@@ -76,3 +76,22 @@ def test_docs_render_offline(page, live_server):
     paths = page.locator(".opblock-summary-path").all_text_contents()
     assert {"/fk", "/fk/batch", "/mesh", "/model", "/health"} <= {p.strip() for p in paths}
     assert not page.outside_requests
+
+
+def test_the_models_presets_are_buttons(page, live_server, model):
+    from handviz.model.presets import PRESETS, preset_theta
+
+    page.goto(live_server.url + "/")
+    page.wait_for_selector("[data-preset=fist]")
+    shown = page.locator(".presets button").all_text_contents()
+    assert shown == ["rest", *PRESETS, "out of range"]
+    page.click("[data-preset=fist]")
+    assert float(page.input_value("#p-pip_M")) == PRESETS["fist"]["pip_M"]
+    page.click("#submit")
+    page.wait_for_function("document.querySelector('#status').textContent.startsWith('HTTP 200')")
+    expected = model.forward(preset_theta("fist")).joints
+    row = page.locator('#joints tr[data-joint="M_tip"] td')
+    assert [float(row.nth(k).text_content()) for k in (1, 2, 3)] == pytest.approx(
+        expected["M_tip"], abs=0.006
+    )
+    assert not page.outside_requests

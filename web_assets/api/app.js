@@ -5,17 +5,9 @@
 const base = new URL(".", document.baseURI);
 const api = (path) => new URL(path, base).toString();
 
+// the page's own buttons; the model's presets (GET /model) are added beside them
 const PRESETS = {
   rest: {},
-  fist: {
-    mcp_x_T: 40, mcp_z_T: -30, dip_T: 60,
-    mcp_x_I: 85, pip_I: 100, mcp_x_M: 85, pip_M: 100,
-    mcp_x_R: 85, pip_R: 100, mcp_x_L: 85, pip_L: 100,
-  },
-  point: {
-    mcp_x_T: 30, mcp_z_T: -20, dip_T: 50,
-    mcp_x_M: 85, pip_M: 100, mcp_x_R: 85, pip_R: 100, mcp_x_L: 85, pip_L: 100,
-  },
   bad: { pip_I: 200 },
 };
 
@@ -66,6 +58,18 @@ function buildForm(model) {
   }
   const limit = model.limits && model.limits.max_batch;
   if (limit) document.getElementById("max-batch").textContent = `at most ${limit} poses`;
+  buildPresets(model.presets || []);
+}
+
+function buildPresets(presets) {
+  const bad = document.querySelector("[data-preset=bad]");
+  for (const preset of presets) {
+    PRESETS[preset.name] = preset.theta;
+    const button = el("button", { type: "button", "data-preset": preset.name,
+      title: `the preset, also a pose by its name: {"theta": "${preset.name}"}` }, preset.name);
+    button.addEventListener("click", () => setPreset(preset.name));
+    bad.before(button, " ");
+  }
 }
 
 function currentRequest() {
@@ -188,7 +192,7 @@ async function main() {
   try {
     const response = await fetch(api("model"));
     buildForm(await response.json());
-    setPreset("point");
+    setPreset(PRESETS.pointing ? "pointing" : "rest");
   } catch (err) {
     document.getElementById("parameters").textContent = `could not load /model: ${err}`;
   }
