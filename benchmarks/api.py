@@ -212,8 +212,8 @@ def load_wrk(url: str, path: str, body: bytes, connections: int, duration: float
         f.write(script)
     try:
         out = subprocess.run(
-            ["wrk", "-t1", f"-c{connections}", f"-d{duration:.0f}s", "--latency", "-s", f.name,
-             url + path],
+            ["wrk", "-t1", f"-c{connections}", f"-d{max(1, round(duration))}s", "--latency",
+             "-s", f.name, url + path],
             capture_output=True, text=True, timeout=duration + 60, check=True,
         ).stdout  # fmt: skip
     finally:
@@ -314,6 +314,21 @@ def line(label: str, value: float, unit: str, goal: str, ratio: float, ok: bool)
     print(f"{label:34s} {value:10.2f} {unit:6s} goal {goal:12s} ratio {ratio:5.2f}  {verdict}")
 
 
+def pooled(rounds: list[dict]) -> dict:
+    """Rounds of load as one: requests and errors summed, the rate over the summed time, the
+    latency percentiles the median of the rounds'."""
+    requests = sum(r["requests"] for r in rounds)
+    seconds = sum(r["requests"] / r["rps"] for r in rounds)
+    return {
+        "tool": f"{rounds[0]['tool']}, {len(rounds)} rounds",
+        "rps": requests / seconds,
+        "p50_ms": statistics.median(r["p50_ms"] for r in rounds),
+        "p99_ms": statistics.median(r["p99_ms"] for r in rounds),
+        "requests": requests,
+        "errors": sum(r["errors"] for r in rounds),
+    }
+
+
 def _stats(latencies_s: list[float]) -> tuple[float, float]:
     ms = np.array(latencies_s) * 1000
     return float(np.percentile(ms, 50)), float(np.percentile(ms, 99))
@@ -327,6 +342,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--duration", type=float, default=10.0, help="seconds of load (default 10)")
     ap.add_argument("--connections", type=int, default=64)
+    ap.add_argument("--rounds", type=int, default=5, help="turns of /fk and the peer (default 5)")
     ap.add_argument("--workers", type=int, default=1, help="server worker processes")
     ap.add_argument("--python-load", action="store_true", help="use the Python client, not wrk")
     ap.add_argument("--url", help="an already running service on loopback (default: start one)")
@@ -354,15 +370,21 @@ def main() -> None:
         use_wrk = shutil.which("wrk") and not args.python_load
 
         def load(path: str, at: str, at_port: int) -> dict:
+            seconds = args.duration / args.rounds
             if use_wrk:
-                return load_wrk(at, path, body, args.connections, args.duration)
-            return load_python(host, at_port, path, body, args.connections, args.duration)
+                return load_wrk(at, path, body, args.connections, seconds)
+            return load_python(host, at_port, path, body, args.connections, seconds)
 
-        # interleaved, so that both meet the same noise
-        single = one_connection(host, port, "/fk", body, 3000)
-        bare_single = one_connection(host, bare_port, BARE_PATH, body, 3000)
-        fk_load = load("/fk", url, port)
-        bare_load = load(BARE_PATH, bare_url, bare_port)
+        # /fk and the peer in turns of a fraction of the run each, so that both meet the same
+        # noise (other work on the machine comes and goes within seconds)
+        single, bare_single, fk_rounds, bare_rounds = [], [], [], []
+        for _ in range(args.rounds):
+            single += one_connection(host, port, "/fk", body, 3000 // args.rounds)
+            bare_single += one_connection(host, bare_port, BARE_PATH, body, 3000 // args.rounds)
+        for _ in range(args.rounds):
+            fk_rounds.append(load("/fk", url, port))
+            bare_rounds.append(load(BARE_PATH, bare_url, bare_port))
+        fk_load, bare_load = pooled(fk_rounds), pooled(bare_rounds)
         times, sent, received = batch_times(host, port, 5)
         raw_times, _, raw_received = batch_times(host, port, 5, binary=True)
         named_times, named_sent, _ = batch_times(host, port, 3, named=True)
@@ -375,8 +397,9 @@ def main() -> None:
           f"average before {load_before:.1f}")  # fmt: skip
     print(f"POST /fk body: {len(body)} bytes (21 named values); the peer gets the same body")
     print()
-    print(f"/fk at {args.connections} connections, {args.duration:.0f} s, {fk_load['tool']}: "
-          f"{fk_load['requests']} requests, {fk_load['errors']} errors")  # fmt: skip
+    print(f"/fk at {args.connections} connections, {args.duration:.0f} s in all, "
+          f"{fk_load['tool']}: {fk_load['requests']} requests, "
+          f"{fk_load['errors']} errors")  # fmt: skip
     line("  requests per second", fk_load["rps"], "req/s", ">= 2,000",
          fk_load["rps"] / GOAL_RPS, fk_load["rps"] >= GOAL_RPS)  # fmt: skip
     print(f"  {'p50 latency':32s} {fk_load['p50_ms']:10.2f} ms")
