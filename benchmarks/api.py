@@ -387,7 +387,10 @@ def main() -> None:
         fk_load, bare_load = pooled(fk_rounds), pooled(bare_rounds)
         times, sent, received = batch_times(host, port, 5)
         raw_times, _, raw_received = batch_times(host, port, 5, binary=True)
-        named_times, named_sent, _ = batch_times(host, port, 3, named=True)
+        try:
+            named_times, named_sent, _ = batch_times(host, port, 3, named=True)
+        except SystemExit as refused:  # a server from before named batches (--url)
+            named_times, named_sent = [], str(refused)
     finally:
         for proc in procs:
             stop_server(proc)
@@ -439,6 +442,9 @@ def main() -> None:
           f"{raw_received / 1e6:.1f} MB down):")  # fmt: skip
     line("  best", best, "ms", "< 100 ms", best / GOAL_BATCH_MS, best < GOAL_BATCH_MS)
     line("  median", med, "ms", "< 100 ms", med / GOAL_BATCH_MS, med < GOAL_BATCH_MS)
+    if not named_times:
+        print(f"  the same poses name-keyed: refused ({named_sent[:80]})")
+        return
     best, med = min(named_times) * 1000, statistics.median(named_times) * 1000
     print(f"  the same poses name-keyed ({named_sent / 1e6:.1f} MB up; no goal, the pose-by-pose "
           f"path), best and median of {len(named_times)}:")  # fmt: skip
