@@ -26,7 +26,6 @@ from handviz.model.kinematics import chain_constants, joints_from_frames, segmen
 from handviz.model.parameters import DIP_PER_PIP, INDEX, N_PARAMETERS
 from handviz.model.sdf import PrimitiveSet
 
-DEG = np.pi / 180.0
 _SEG = {name: i for i, name in enumerate(SEGMENT_NAMES)}
 _YAW, _PITCH, _ROLL = INDEX["yaw"], INDEX["pitch"], INDEX["roll"]
 #: (finger index, segment indices proximal..distal) for T, I, M, R, L
@@ -95,60 +94,40 @@ class PoseBatch:
         """(M, 20, 3) joint positions."""
         return joints_from_frames(self.frames, self.data.k)
 
+    def joint_jacobians(self) -> np.ndarray:
+        """(M, 20, 3, 21): d joint / d theta, per degree or mm, in ``JOINT_NAMES`` order
+        (``-skew(p) @ a + c`` of the table of the segment carrying each joint)."""
+        from handviz.model.jacobian_kernels import point_jacobian_loop
 
-# Which segment each finger's parameters move, as index arrays for one scatter per kind.
-_PROX = np.array([segs[0] for segs in _FINGER_SEGMENTS])  # (5,)
-_SECOND = np.array([segs[1] for segs in _FINGER_SEGMENTS])  # (5,) middle, or the thumb's distal
-_DISTAL = np.array([segs[2] for segs in _FINGER_SEGMENTS[1:]])  # (4,) of I, M, R, L
-_MCP_SEG = np.array([s for segs in _FINGER_SEGMENTS for s in segs])
-_MCP_FINGER = np.array([fi for fi, segs in enumerate(_FINGER_SEGMENTS) for _ in segs])
-_MCP_X_COL = np.array([INDEX[FINGER_TABLE[fi].mcp_x] for fi in _MCP_FINGER])
-_MCP_Z_COL = np.array([INDEX[FINGER_TABLE[fi].mcp_z] for fi in _MCP_FINGER])
-_THIRD_COL = np.array([INDEX[f.flexion] for f in FINGER_TABLE])
+        out = np.empty((self.size, self.data.k.joint_segment.shape[0], 3, N_PARAMETERS))
+        point_jacobian_loop(self.tables, self.data.k.joint_segment, self.joints(), out)
+        return out
+
+
+#: Each finger's segments proximal to distal (-1 where the thumb has none) and its three
+#: parameters (mcp_x, mcp_z, the flexion), for the compiled tables.
+_FINGER_SEGMENT_TABLE = np.array([segs + [-1] * (3 - len(segs)) for segs in _FINGER_SEGMENTS])
+_FINGER_COLUMNS = np.array([[INDEX[name] for name in f.parameters] for f in FINGER_TABLE])
+_YAW_PITCH_ROLL = np.array([_YAW, _PITCH, _ROLL])
 
 
 def jacobian_tables(thetas: np.ndarray, frames: np.ndarray, data: ModelData) -> np.ndarray:
-    """(M, 15, 6, 21): the velocity of a point on each segment per unit of each parameter."""
-    m = thetas.shape[0]
-    rot, trans = frames[..., :3, :3], frames[..., :3, 3]  # (M, 15, 3, 3), (M, 15, 3)
-    wrist = thetas[:, None, :3]
-    g = rot[:, 0]
-    pitch = np.deg2rad(thetas[:, _PITCH])
-    # axes: yaw Ry(pitch) e_x, pitch e_y, roll G e_z; MCP flexion G e_x, abduction R_prox e_z;
-    # every further flexion of a finger turns about R_prox e_x
-    axes = np.empty((m, 22, 3))
-    axes[:, 0] = np.stack([np.cos(pitch), np.zeros(m), -np.sin(pitch)], axis=-1)
-    axes[:, 1] = [0.0, 1.0, 0.0]
-    axes[:, 2] = g[:, :, 2]
-    axes[:, 3:8] = g[:, None, :, 0]
-    axes[:, 8:13] = rot[:, _PROX][..., 2]
-    axes[:, 13:18] = rot[:, _PROX][..., 0]
-    axes[:, 18:22] = rot[:, _PROX[1:]][..., 0]
-    pivots = np.empty((m, 22, 3))
-    pivots[:, 0:3] = wrist
-    mcp = np.einsum("mij,fj->mfi", g, data.mcp) + wrist
-    pivots[:, 3:8] = mcp
-    pivots[:, 8:13] = mcp
-    pivots[:, 13:18] = (rot[:, _PROX] @ data.second[..., None])[..., 0] + trans[:, _PROX]
-    middle = _SECOND[1:]
-    pivots[:, 18:22] = (rot[:, middle] @ data.dip[..., None])[..., 0] + trans[:, middle]
-    lines = np.empty((m, 22, 6))
-    lines[..., :3] = axes
-    lines[..., 3:] = cross(pivots, axes)
-    lines *= DEG
-    # parameter-major while filling, one scatter per kind
-    out = np.zeros((m, len(SEGMENT_NAMES), N_PARAMETERS, 6))
-    out[:, :, :3, 3:] = np.eye(3)  # translations move every segment alike
-    out[:, :, _YAW] = lines[:, None, 0]
-    out[:, :, _PITCH] = lines[:, None, 1]
-    out[:, :, _ROLL] = lines[:, None, 2]
-    out[:, _MCP_SEG, _MCP_X_COL] = lines[:, 3 + _MCP_FINGER]
-    out[:, _MCP_SEG, _MCP_Z_COL] = lines[:, 8 + _MCP_FINGER]
-    pip = lines[:, 13:18]
-    out[:, _SECOND, _THIRD_COL] = pip
-    # the DIP coupling: pip_F also turns the distal phalanx about the DIP, by 2/3
-    out[:, _DISTAL, _THIRD_COL[1:]] = pip[:, 1:] + DIP_PER_PIP * lines[:, 18:22]
-    return np.ascontiguousarray(np.swapaxes(out, 2, 3))
+    """(M, 15, 6, 21): the velocity of a point on each segment per unit of each parameter.
+
+    Axes: yaw Ry(pitch) e_x, pitch e_y, roll G e_z, all through the wrist; MCP flexion G e_x and
+    abduction R_prox e_z through the MCP; the flexion R_prox e_x through the PIP (the thumb's
+    IP), and for I, M, R, L again, by 2/3, through the DIP on the distal phalanx. One compiled
+    loop over the poses (:func:`handviz.model.jacobian_kernels.table_loop`).
+    """
+    from handviz.model.jacobian_kernels import table_loop  # numba: loaded on first use
+
+    thetas = np.ascontiguousarray(thetas, dtype=np.float64)
+    out = np.empty((thetas.shape[0], len(SEGMENT_NAMES), 6, N_PARAMETERS))
+    table_loop(
+        thetas, np.ascontiguousarray(frames, dtype=np.float64), _FINGER_SEGMENT_TABLE,
+        _FINGER_COLUMNS, _YAW_PITCH_ROLL, data.mcp, data.second, data.dip, DIP_PER_PIP, out,
+    )  # fmt: skip
+    return out
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -58,3 +58,18 @@ def test_per_pose_segments_give_the_same_rows(model):
     shared = jacobian_rows(batch.tables, seg, pts, dirs)
     per_pose = jacobian_rows(batch.tables, np.stack([seg, seg]), pts, dirs)
     np.testing.assert_allclose(shared, per_pose)
+
+
+def test_joint_jacobians_match_finite_differences(model):
+    data = ModelData(model)
+    thetas = _interior(random_poses(3, seed=5))
+    analytic = PoseBatch.compute(data, thetas).joint_jacobians()  # (M, 20, 3, 21)
+    assert analytic.shape == (3, 20, 3, 21)
+    eps = 1e-5
+    for j in range(21):
+        step = np.zeros(21)
+        step[j] = eps
+        plus = model.forward_batch(thetas + step)
+        minus = model.forward_batch(thetas - step)
+        numeric = (plus - minus) / (2 * eps)
+        np.testing.assert_allclose(analytic[..., j], numeric, atol=1e-6, err_msg=f"column {j}")
