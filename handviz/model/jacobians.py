@@ -22,12 +22,20 @@ import numpy as np
 
 from handviz.model.fingers import FINGER_TABLE, SEGMENT_NAMES
 from handviz.model.hand import HandModel
-from handviz.model.kinematics import chain_constants, joints_from_frames, segment_frames
-from handviz.model.parameters import DIP_PER_PIP, INDEX, N_PARAMETERS
+from handviz.model.kinematics import (
+    FLEXION,
+    MCP_X,
+    MCP_Z,
+    YAW_PITCH_ROLL,
+    _ChainConstants,
+    chain_constants,
+    joints_from_frames,
+    segment_frames,
+)
+from handviz.model.parameters import DIP_PER_PIP, N_PARAMETERS
 from handviz.model.sdf import PrimitiveSet
 
 _SEG = {name: i for i, name in enumerate(SEGMENT_NAMES)}
-_YAW, _PITCH, _ROLL = INDEX["yaw"], INDEX["pitch"], INDEX["roll"]
 #: (finger index, segment indices proximal..distal) for T, I, M, R, L
 _FINGER_SEGMENTS = [[_SEG[name] for name in f.segment_names] for f in FINGER_TABLE]
 
@@ -107,8 +115,7 @@ class PoseBatch:
 #: Each finger's segments proximal to distal (-1 where the thumb has none) and its three
 #: parameters (mcp_x, mcp_z, the flexion), for the compiled tables.
 _FINGER_SEGMENT_TABLE = np.array([segs + [-1] * (3 - len(segs)) for segs in _FINGER_SEGMENTS])
-_FINGER_COLUMNS = np.array([[INDEX[name] for name in f.parameters] for f in FINGER_TABLE])
-_YAW_PITCH_ROLL = np.array([_YAW, _PITCH, _ROLL])
+_FINGER_COLUMNS = np.stack([MCP_X, MCP_Z, FLEXION], axis=1)
 
 
 def jacobian_tables(thetas: np.ndarray, frames: np.ndarray, data: ModelData) -> np.ndarray:
@@ -125,9 +132,20 @@ def jacobian_tables(thetas: np.ndarray, frames: np.ndarray, data: ModelData) -> 
     out = np.empty((thetas.shape[0], len(SEGMENT_NAMES), 6, N_PARAMETERS))
     table_loop(
         thetas, np.ascontiguousarray(frames, dtype=np.float64), _FINGER_SEGMENT_TABLE,
-        _FINGER_COLUMNS, _YAW_PITCH_ROLL, data.mcp, data.second, data.dip, DIP_PER_PIP, out,
+        _FINGER_COLUMNS, YAW_PITCH_ROLL, data.mcp, data.second, data.dip, DIP_PER_PIP, out,
     )  # fmt: skip
     return out
+
+
+def kernel_constants(k: _ChainConstants) -> tuple:
+    """The fixed arguments of the compiled kinematics of one hand, as one tuple: what
+    :func:`handviz.model.fk_kernels.frame_loop`, :func:`~handviz.model.fk_kernels.joint_loop` and
+    :func:`handviz.model.jacobian_kernels.pose_tables` take besides the pose (the order of
+    :mod:`handviz.model.ik_kernels`' ``kin``)."""
+    return (
+        MCP_X, MCP_Z, FLEXION, YAW_PITCH_ROLL, k.j, k.m, k.q, k.lengths, DIP_PER_PIP,
+        _FINGER_SEGMENT_TABLE, _FINGER_COLUMNS, k.joint_segment,
+    )  # fmt: skip
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -230,11 +230,12 @@ def mirror_points(points: np.ndarray, thetas: np.ndarray) -> np.ndarray:
 
 # -- batched products ----------------------------------------------------------------------------
 
-_MCP_X = np.array([INDEX[f"mcp_x_{f}"] for f in FINGERS])
-_MCP_Z = np.array([INDEX[f"mcp_z_{f}"] for f in FINGERS])
-_THIRD = np.array([INDEX[f.flexion] for f in FINGER_TABLE])
-_YAW, _PITCH, _ROLL = INDEX["yaw"], INDEX["pitch"], INDEX["roll"]
-_YAW_PITCH_ROLL = np.array([_YAW, _PITCH, _ROLL])
+#: Parameter indices the compiled loops take: each finger's mcp_x, mcp_z and flexion (T, I, M,
+#: R, L), and the palm's yaw, pitch, roll.
+MCP_X = np.array([INDEX[f"mcp_x_{f}"] for f in FINGERS])
+MCP_Z = np.array([INDEX[f"mcp_z_{f}"] for f in FINGERS])
+FLEXION = np.array([INDEX[f.flexion] for f in FINGER_TABLE])
+YAW_PITCH_ROLL = np.array([INDEX["yaw"], INDEX["pitch"], INDEX["roll"]])
 
 
 @dataclass(frozen=True)
@@ -286,7 +287,7 @@ def segment_frames(thetas: np.ndarray, k: _ChainConstants) -> np.ndarray:
 
     thetas = np.ascontiguousarray(thetas, dtype=np.float64)
     out = np.empty((thetas.shape[0], 15, 4, 4))
-    frame_loop(thetas, _MCP_X, _MCP_Z, _THIRD, _YAW_PITCH_ROLL, k.j, k.m, k.q, DIP_PER_PIP, out)
+    frame_loop(thetas, MCP_X, MCP_Z, FLEXION, YAW_PITCH_ROLL, k.j, k.m, k.q, DIP_PER_PIP, out)
     return out
 
 
@@ -309,6 +310,6 @@ def joint_positions(thetas: np.ndarray, k: _ChainConstants) -> np.ndarray:
     thetas = np.ascontiguousarray(thetas, dtype=np.float64)
     out = np.empty((thetas.shape[0], 20, 3))
     joint_loop(
-        thetas, _MCP_X, _MCP_Z, _THIRD, _YAW_PITCH_ROLL, k.j, k.lengths, 1.0 + DIP_PER_PIP, out
+        thetas, MCP_X, MCP_Z, FLEXION, YAW_PITCH_ROLL, k.j, k.lengths, 1.0 + DIP_PER_PIP, out
     )
     return out
