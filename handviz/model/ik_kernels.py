@@ -14,7 +14,7 @@ import numba
 import numpy as np
 
 from handviz.model.fk_kernels import frame_loop, joint_loop
-from handviz.model.jacobian_kernels import point_rows, pose_tables
+from handviz.model.jacobian_kernels import point_hessian_dot, point_rows, pose_tables
 
 #: How a start ended: the iteration limit, every target within the tolerance, or a stationary
 #: point inside the box (no step lowers the cost: the best the free parameters reach from there).
@@ -24,25 +24,33 @@ _LAMBDA0, _LAMBDA_MIN, _LAMBDA_MAX = 1e-3, 1e-9, 1e10
 
 
 @numba.njit(cache=True)
-def _evaluate(theta, columns, joints_idx, targets, sqrt_w, kin, frames, joints, tables, r, jac):
-    """Residuals r (3K) = sqrt(w) (p - target) and their Jacobian (3K, len(columns)); the cost."""
+def _evaluate(theta, columns, slot, joints_idx, targets, sqrt_w, kin, work, r, jac, second):
+    """Residuals r (3K) = sqrt(w) (p - target), their Jacobian (3K, n) over ``columns`` and the
+    second-order part of the cost's Hessian, sum r . d2 p (n, n); returns the cost."""
     (mcp_x, mcp_z, third, ypr, mcp_rest, second_rest, dip_rest, lengths, dip_per_pip,
-     finger_segments, finger_columns, joint_segment) = kin  # fmt: skip
+     finger_segments, pitch_index, chain_line, chain_param, chain_mult, chain_len,
+     joint_segment) = kin  # fmt: skip
+    frames, joints, lines, tables = work
     t2 = theta.reshape(1, theta.shape[0])
     frame_loop(t2, mcp_x, mcp_z, third, ypr, mcp_rest, second_rest, dip_rest, dip_per_pip, frames)
     joint_loop(t2, mcp_x, mcp_z, third, ypr, mcp_rest, lengths, 1.0 + dip_per_pip, joints)
-    pose_tables(theta, frames[0], finger_segments, finger_columns, ypr, mcp_rest, second_rest,
-                dip_rest, dip_per_pip, tables)  # fmt: skip
+    pose_tables(theta, frames[0], finger_segments, pitch_index, mcp_rest, second_rest, dip_rest,
+                chain_line, chain_param, chain_mult, chain_len, lines, tables)  # fmt: skip
+    second[:] = 0.0
     cost = 0.0
     for k in range(joints_idx.shape[0]):
         n = joints_idx[k]
+        segment = joint_segment[n]
         p = joints[0, n]
-        point_rows(tables, joint_segment[n], p[0], p[1], p[2], columns, jac, 3 * k)
+        point_rows(tables, segment, p[0], p[1], p[2], columns, jac, 3 * k)
+        rk = r[3 * k : 3 * k + 3]
         for d in range(3):
-            r[3 * k + d] = sqrt_w[k] * (p[d] - targets[k, d])
-            cost += r[3 * k + d] * r[3 * k + d]
+            rk[d] = sqrt_w[k] * (p[d] - targets[k, d])
+            cost += rk[d] * rk[d]
             for c in range(columns.shape[0]):
                 jac[3 * k + d, c] *= sqrt_w[k]
+        point_hessian_dot(lines, chain_line, chain_param, chain_mult, chain_len, segment, p,
+                          rk * sqrt_w[k], slot, second)  # fmt: skip
     return cost
 
 
@@ -100,17 +108,19 @@ def solve_one(
 ):
     """Levenberg-Marquardt from one start: (iterations, how it ended, final cost)."""
     n, m = columns.shape[0], 3 * joints_idx.shape[0]
-    frames = np.empty((1, 15, 4, 4))
-    joints = np.empty((1, 20, 3))
-    tables = np.empty((15, 6, theta.shape[0]))
+    work = (np.empty((1, 15, 4, 4)), np.empty((1, 20, 3)), np.empty((22, 6)),
+            np.empty((15, 6, theta.shape[0])))  # fmt: skip
+    slot = np.full(theta.shape[0], -1)
+    for i in range(n):
+        slot[columns[i]] = i
     r, r_t = np.empty(m), np.empty(m)
     jac, jac_t = np.empty((m, n)), np.empty((m, n))
+    second, second_t = np.empty((n, n)), np.empty((n, n))
     grad, step = np.empty(n), np.empty(n)
     a = np.empty((n, n))
     hold = np.zeros(n, dtype=np.bool_)
     trial = theta.copy()
-    cost = _evaluate(theta, columns, joints_idx, targets, sqrt_w, kin, frames, joints, tables,
-                     r, jac)  # fmt: skip
+    cost = _evaluate(theta, columns, slot, joints_idx, targets, sqrt_w, kin, work, r, jac, second)
     lam = _LAMBDA0
     for it in range(max_iterations + 1):
         if _all_reached(r, sqrt_w, tolerance):
@@ -125,13 +135,17 @@ def solve_one(
             c = columns[i]
             # a parameter on a bound that the descent pushes outwards stays there
             hold[i] = (theta[c] <= lower[c] and s > 0.0) or (theta[c] >= upper[c] and s < 0.0)
+        # Newton's step on the full Hessian J^T J + sum r . d2 p where that is positive definite
+        # (it is near a minimum: far targets converge quadratically, not linearly as
+        # Gauss-Newton's do when the residual stays large), else Gauss-Newton's
+        newton = True
         while True:
             for i in range(n):
                 for j in range(i + 1):
                     if hold[i] or hold[j]:
                         v = 1.0 if i == j else 0.0
                     else:
-                        v = 0.0
+                        v = second[i, j] if newton else 0.0
                         for q in range(m):
                             v += jac[q, i] * jac[q, j]
                         if i == j:
@@ -139,8 +153,12 @@ def solve_one(
                     a[i, j] = v
                     a[j, i] = v
                 step[i] = 0.0 if hold[i] else -grad[i]
-            _cholesky_solve(a, step, n)
-            # a Newton step may still point out of the box from a bound: hold those, solve again
+            if not _cholesky_solve(a, step, n):
+                if newton:
+                    newton = False
+                    continue
+                return it + 1, STATIONARY, cost  # cannot happen: J^T J + lam D is definite
+            # a step may still point out of the box from a bound: hold those, solve again
             more = False
             for i in range(n):
                 c = columns[i]
@@ -164,14 +182,15 @@ def solve_one(
         for i in range(n):
             c = columns[i]
             trial[c] = min(max(theta[c] + step[i], lower[c]), upper[c])
-        cost_t = _evaluate(trial, columns, joints_idx, targets, sqrt_w, kin, frames, joints,
-                           tables, r_t, jac_t)  # fmt: skip
+        cost_t = _evaluate(trial, columns, slot, joints_idx, targets, sqrt_w, kin, work, r_t,
+                           jac_t, second_t)  # fmt: skip
         if cost_t < cost:
             small = cost - cost_t <= 1e-12 * cost + 1e-18
             theta[:] = trial
             cost = cost_t
             r, r_t = r_t, r
             jac, jac_t = jac_t, jac
+            second, second_t = second_t, second
             lam = max(lam / 3.0, _LAMBDA_MIN)
             if small:
                 return it + 1, STATIONARY, cost

@@ -32,7 +32,7 @@ from handviz.model.kinematics import (
     joints_from_frames,
     segment_frames,
 )
-from handviz.model.parameters import DIP_PER_PIP, N_PARAMETERS
+from handviz.model.parameters import DIP_PER_PIP, INDEX, N_PARAMETERS
 from handviz.model.sdf import PrimitiveSet
 
 _SEG = {name: i for i, name in enumerate(SEGMENT_NAMES)}
@@ -112,27 +112,60 @@ class PoseBatch:
         return out
 
 
-#: Each finger's segments proximal to distal (-1 where the thumb has none) and its three
-#: parameters (mcp_x, mcp_z, the flexion), for the compiled tables.
+#: Each finger's segments proximal to distal (-1 where the thumb has none), for the compiled
+#: kernels (which find the frames of a finger's pivots through it).
 _FINGER_SEGMENT_TABLE = np.array([segs + [-1] * (3 - len(segs)) for segs in _FINGER_SEGMENTS])
-_FINGER_COLUMNS = np.stack([MCP_X, MCP_Z, FLEXION], axis=1)
+
+
+def _segment_chains() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per segment, the elementary rotations that turn it, proximal to distal, as indices into
+    :func:`handviz.model.jacobian_kernels.pose_lines`' 22 lines, with their parameter and the
+    degrees of the line per degree of the parameter: (line, parameter, multiplier, length).
+
+    The palm turns by G = Ry(pitch) Rx(yaw) Rz(roll): pitch's axis is fixed, yaw's turns with
+    pitch, roll's with both; then mcp_x, mcp_z, the flexion, and the DIP by 2/3 of pip."""
+    palm = [(1, INDEX["pitch"], 1.0), (0, INDEX["yaw"], 1.0), (2, INDEX["roll"], 1.0)]
+    chains = {0: palm}
+    for f, finger in enumerate(FINGER_TABLE):
+        for k, segment in enumerate(finger.segment_names):
+            chain = palm + [(3 + f, INDEX[finger.mcp_x], 1.0), (8 + f, INDEX[finger.mcp_z], 1.0)]
+            if k >= 1:
+                chain.append((13 + f, INDEX[finger.flexion], 1.0))
+            if k == 2:
+                chain.append((17 + f, INDEX[finger.flexion], DIP_PER_PIP))
+            chains[_SEG[segment]] = chain
+    longest = max(len(c) for c in chains.values())
+    line = np.zeros((len(SEGMENT_NAMES), longest), np.int64)
+    param = np.zeros((len(SEGMENT_NAMES), longest), np.int64)
+    mult = np.zeros((len(SEGMENT_NAMES), longest))
+    length = np.zeros(len(SEGMENT_NAMES), np.int64)
+    for s, chain in chains.items():
+        length[s] = len(chain)
+        for e, (li, pi, m) in enumerate(chain):
+            line[s, e], param[s, e], mult[s, e] = li, pi, m
+    return line, param, mult, length
+
+
+_CHAINS = _segment_chains()
+_PITCH = INDEX["pitch"]
 
 
 def jacobian_tables(thetas: np.ndarray, frames: np.ndarray, data: ModelData) -> np.ndarray:
     """(M, 15, 6, 21): the velocity of a point on each segment per unit of each parameter.
 
-    Axes: yaw Ry(pitch) e_x, pitch e_y, roll G e_z, all through the wrist; MCP flexion G e_x and
-    abduction R_prox e_z through the MCP; the flexion R_prox e_x through the PIP (the thumb's
-    IP), and for I, M, R, L again, by 2/3, through the DIP on the distal phalanx. One compiled
-    loop over the poses (:func:`handviz.model.jacobian_kernels.table_loop`).
+    The 22 elementary rotations (:func:`handviz.model.jacobian_kernels.pose_lines`: the palm's
+    three about the wrist, each finger's MCP flexion and abduction about its MCP, its flexion
+    about the PIP or the thumb's IP, the DIP of I, M, R, L) summed per segment and parameter
+    along the segment's chain (:func:`_segment_chains`). One compiled loop over the poses
+    (:func:`handviz.model.jacobian_kernels.table_loop`).
     """
     from handviz.model.jacobian_kernels import table_loop  # numba: loaded on first use
 
     thetas = np.ascontiguousarray(thetas, dtype=np.float64)
     out = np.empty((thetas.shape[0], len(SEGMENT_NAMES), 6, N_PARAMETERS))
     table_loop(
-        thetas, np.ascontiguousarray(frames, dtype=np.float64), _FINGER_SEGMENT_TABLE,
-        _FINGER_COLUMNS, YAW_PITCH_ROLL, data.mcp, data.second, data.dip, DIP_PER_PIP, out,
+        thetas, np.ascontiguousarray(frames, dtype=np.float64), _FINGER_SEGMENT_TABLE, _PITCH,
+        data.mcp, data.second, data.dip, *_CHAINS, out,
     )  # fmt: skip
     return out
 
@@ -140,11 +173,11 @@ def jacobian_tables(thetas: np.ndarray, frames: np.ndarray, data: ModelData) -> 
 def kernel_constants(k: _ChainConstants) -> tuple:
     """The fixed arguments of the compiled kinematics of one hand, as one tuple: what
     :func:`handviz.model.fk_kernels.frame_loop`, :func:`~handviz.model.fk_kernels.joint_loop` and
-    :func:`handviz.model.jacobian_kernels.pose_tables` take besides the pose (the order of
-    :mod:`handviz.model.ik_kernels`' ``kin``)."""
+    :func:`handviz.model.jacobian_kernels.pose_tables` take besides the pose, and each joint's
+    segment (the order of :mod:`handviz.model.ik_kernels`' ``kin``)."""
     return (
         MCP_X, MCP_Z, FLEXION, YAW_PITCH_ROLL, k.j, k.m, k.q, k.lengths, DIP_PER_PIP,
-        _FINGER_SEGMENT_TABLE, _FINGER_COLUMNS, k.joint_segment,
+        _FINGER_SEGMENT_TABLE, _PITCH, *_CHAINS, k.joint_segment,
     )  # fmt: skip
 
 

@@ -73,3 +73,34 @@ def test_joint_jacobians_match_finite_differences(model):
         minus = model.forward_batch(thetas - step)
         numeric = (plus - minus) / (2 * eps)
         np.testing.assert_allclose(analytic[..., j], numeric, atol=1e-6, err_msg=f"column {j}")
+
+
+def test_second_derivatives_of_joints_match_finite_differences(model):
+    from handviz.model.jacobian_kernels import point_hessian_dot, pose_lines
+    from handviz.model.jacobians import kernel_constants
+
+    data = ModelData(model)
+    (_, _, _, _, mcp, second, dip, _, _, fingers, pitch, *chains, joint_segment) = kernel_constants(
+        data.k
+    )
+    theta = _interior(random_poses(1, seed=8))[0]
+    batch = PoseBatch.compute(data, theta[None])
+    lines = np.empty((22, 6))
+    pose_lines(theta, batch.frames[0], fingers, pitch, mcp, second, dip, lines)
+    joints = batch.joints()[0]
+    eps = 1e-5
+    numeric = np.empty((20, 3, 21, 21))  # d2 p / d theta_i d theta_j by central differences
+    for j in range(21):
+        step = np.zeros(21)
+        step[j] = eps
+        plus = PoseBatch.compute(data, (theta + step)[None]).joint_jacobians()[0]
+        minus = PoseBatch.compute(data, (theta - step)[None]).joint_jacobians()[0]
+        numeric[..., j] = (plus - minus) / (2 * eps)
+    slot = np.arange(21)
+    for n in range(20):
+        for d in range(3):
+            analytic = np.zeros((21, 21))
+            point_hessian_dot(lines, *chains, joint_segment[n], joints[n], np.eye(3)[d], slot,
+                              analytic)  # fmt: skip
+            np.testing.assert_allclose(analytic, analytic.T, atol=1e-12)
+            np.testing.assert_allclose(analytic, numeric[n, d], atol=1e-6, err_msg=f"{n} {d}")
