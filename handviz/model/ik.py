@@ -11,17 +11,21 @@ Method: damped least squares (Levenberg-Marquardt) inside the box of the ranges,
 Jacobian tables (:mod:`handviz.model.jacobians`; the iteration is compiled,
 :mod:`handviz.model.ik_kernels`). Parameters on a bound that the descent pushes outwards are
 held there, and steps are clipped into the box, so no pose ever leaves the ranges. The damping
-is a scaled identity: a degree weighs like ``_LEVER_MM`` millimetres of motion at the end of a
-lever, a millimetre of wrist translation like itself.
+is a scaled identity: a degree weighs like the arc it gives at the end of a ``_LEVER_MM`` lever,
+a millimetre of wrist translation like itself; no step moves more than ``_MAX_STEP_MM`` so
+measured. Where the full Hessian (J^T J plus the residuals times the joints' exact second
+derivatives) is positive definite the step is Newton's, else Gauss-Newton's: a target out of
+reach leaves a large residual, where Gauss-Newton alone converges slowly.
 
-Far starts: a finger's three parameters have more than one local minimum for some targets (the
-DIP coupling curls the distal phalanx past the others, so two flexions can put the tip at the
-same distance from the MCP), and a palm turned the wrong way is a poor start for everything.
-When the first solve, from the start pose, does not reach every target, the solver ranks a grid
-of finger poses (and, when the palm's orientation is free, of palm orientations) by how near
-they already put the targets, solves again from the best few, and keeps the best result; the
-start pose wins ties, so a drag stays continuous. Unreachable targets thus end at the best reach
-the free parameters allow (a finger then points at its target).
+Far starts: the box makes local minima. A path from a far start can end against a bound where
+every descent points out of the box; a target out of reach has minima on several faces (behind
+the finger: curled towards it, or stretched straight); and a palm turned the wrong way is a poor
+start for every finger. So when the first solve, from the start pose, does not reach every
+target, the solver ranks a grid of finger poses that includes the bounds (and, when the palm's
+orientation is free, a grid of palm orientations) by how near they already put the targets,
+solves again from the best few, and keeps the best result; the start pose's wins ties, so a
+drag stays continuous. Unreachable targets thus end at the best reach the free parameters allow
+(a finger then points at its target).
 
 Left hands: the tables are the right hand's. A left hand posed with theta is the right hand
 posed with theta mirrored about the wrist's plane x = theta.x (spec, "Left hands"); mirrored
@@ -75,8 +79,10 @@ _JOINT_INDEX = {name: i for i, name in enumerate(JOINT_NAMES)}
 _SEED_FRACTIONS = (0.0, 0.5, 1.0)
 #: Palm orientations the restarts rank when the orientation is free (degrees).
 _YAWS, _PITCHES, _ROLLS = (-60, 0, 60), (20, 90, 160), (-20, 70, 160)
-#: How many of the ranked starts are solved, at most, after the start pose.
-_RESTARTS = 4
+#: How many of the ranked starts are solved, at most, after the start pose: with the palm fixed
+#: (a finger's seeds), and with its orientation free (palm orientations; the first that reaches
+#: ends the search, so the larger number costs only where the first ones fail).
+_FINGER_RESTARTS, _PALM_RESTARTS = 4, 8
 #: A restart replaces the start pose's solution only if it comes nearer by this much (mm).
 _BETTER_MM = 1e-4
 
@@ -280,7 +286,8 @@ class _Problem:
 
     def solve(self, thetas: np.ndarray, columns: np.ndarray, rows: np.ndarray) -> tuple:
         """Solve from each row of ``thetas`` (in place) for the targets ``rows``, moving
-        ``columns``; stops at the first start that reaches. (iterations, status, costs)."""
+        ``columns``, until one start reaches them; each start's status and final cost (+inf
+        for starts not run). Counts the iterations and starts."""
         from handviz.model.ik_kernels import solve_starts
 
         b = thetas.shape[0]
@@ -305,7 +312,7 @@ class _Problem:
         if status[0] == REACHED or not self.restarts:
             theta[:] = first[0]
             return int(status[0])
-        starts = self.ranked_starts(theta, columns, rows)[:_RESTARTS]
+        starts = self.ranked_starts(theta, columns, rows)
         more_status, more_costs = self.solve(starts, columns, rows)
         best = int(np.argmin(more_costs))
         if math.sqrt(more_costs[best]) < math.sqrt(costs[0]) - _BETTER_MM:
@@ -315,7 +322,7 @@ class _Problem:
         return int(status[0])
 
     def ranked_starts(self, theta: np.ndarray, columns: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """Starts for a restart, best first (at most ``_RESTARTS``).
+        """Starts for a restart, best first (``_FINGER_RESTARTS`` or ``_PALM_RESTARTS``).
 
         Each finger with targets takes poses of the seed grid over its free parameters (the
         others as in ``theta``). With the palm fixed, the k-th start puts each such finger on
@@ -331,9 +338,9 @@ class _Problem:
         if not free[ORIENTATION].any():
             world = joint_positions(seeds, self.hand.k)[:, joints]  # (S, K, 3)
             cost = ((world - targets) ** 2).sum(-1) * w2  # (S, K)
-            out = np.repeat(theta[None], _RESTARTS, axis=0)
+            out = np.repeat(theta[None], _FINGER_RESTARTS, axis=0)
             for f in fingers:
-                order = np.argsort(cost[:, owner == f].sum(1))[:_RESTARTS]
+                order = np.argsort(cost[:, owner == f].sum(1))[:_FINGER_RESTARTS]
                 cols = free & self.hand.finger_masks[f]
                 out[: len(order), cols] = seeds[order][:, cols]
             return out
@@ -359,7 +366,7 @@ class _Problem:
             per_seed = cost[:, owner == f].sum(1)  # (C, S)
             choice[:, f] = per_seed.argmin(1)
             total += per_seed.min(1)
-        order = np.argsort(total)[:_RESTARTS]
+        order = np.argsort(total)[:_PALM_RESTARTS]
         out = palms[order]
         for f in fingers:
             cols = free & self.hand.finger_masks[f]
@@ -409,7 +416,7 @@ def solve_ik(
     max_iterations: int = 100,
     restarts: bool = True,
 ) -> IKResult:
-    """The pose nearest ``theta0``'s solution whose joints reach ``targets``, inside the ranges.
+    """A pose inside the ranges whose joints reach ``targets`` (or come nearest), from ``theta0``.
 
     ``targets``: joint name (``JOINT_NAMES``) -> world position (x, y, z) in mm. ``theta0``: the
     start pose (any pose shape: 21 values, a name-keyed mapping, a preset's name); it must lie
@@ -428,8 +435,13 @@ def solve_ik(
     sqrt_w = _sqrt_weights(weights, names)
     mask = _free_mask(free, names)
     theta = _start(theta0)
-    if not (isinstance(tolerance, int | float) and math.isfinite(tolerance) and tolerance > 0):
-        raise ValueError(f"tolerance must be a positive number of mm, got {tolerance!r}")
+    number = int | float | np.integer | np.floating
+    if (
+        isinstance(tolerance, bool)
+        or not isinstance(tolerance, number)
+        or not (math.isfinite(tolerance) and tolerance > 0)
+    ):
+        raise ValueError(f"tolerance must be a positive, finite number of mm, got {tolerance!r}")
     if (
         isinstance(max_iterations, bool)
         or not isinstance(max_iterations, int)
@@ -452,7 +464,6 @@ def solve_ik(
         status = _solve_right(problem, theta, mask)
     if model.is_left:
         theta[0] = 2.0 * x0 - theta[0]
-    theta = np.clip(theta, LOWER, UPPER)  # exact already; guards the ends against rounding
     pose = model.forward(theta)
     positions = {n: pose.joint_array[_JOINT_INDEX[n]].copy() for n in names}
     reach = {n: float(np.linalg.norm(positions[n] - p)) for n, p in zip(names, points, strict=True)}

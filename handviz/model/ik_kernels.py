@@ -1,11 +1,12 @@
 """Compiled damped least squares for inverse kinematics: the whole iteration in one loop.
 
 Each iteration is the forward kinematics of one pose (:mod:`handviz.model.fk_kernels`), its
-Jacobian tables and the rows of the targeted joints (:mod:`handviz.model.jacobian_kernels`),
-and a Levenberg-Marquardt step inside the parameter box, solved by a small Cholesky
-factorisation. Compiled because a solve is tens of such iterations and the goal is a
-millisecond: in NumPy each iteration alone costs more. :mod:`handviz.model.ik` validates the
-input, chooses what is free and where to start, and calls :func:`solve_starts`.
+Jacobian tables, the rows of the targeted joints and their second derivatives
+(:mod:`handviz.model.jacobian_kernels`), and a damped Newton (or Gauss-Newton) step inside the
+parameter box, solved by a small Cholesky factorisation. Compiled because a solve is tens of
+such iterations and the goal is a millisecond: in NumPy each iteration alone costs more.
+:mod:`handviz.model.ik` validates the input, chooses what is free and where to start, and calls
+:func:`solve_starts`.
 """
 
 from __future__ import annotations
@@ -139,6 +140,7 @@ def solve_one(
         # (it is near a minimum: far targets converge quadratically, not linearly as
         # Gauss-Newton's do when the residual stays large), else Gauss-Newton's
         newton = True
+        solved = True
         while True:
             for i in range(n):
                 for j in range(i + 1):
@@ -157,7 +159,8 @@ def solve_one(
                 if newton:
                     newton = False
                     continue
-                return it + 1, STATIONARY, cost  # cannot happen: J^T J + lam D is definite
+                solved = False  # J^T J + lam D too ill-conditioned: damp more
+                break
             # a step may still point out of the box from a bound: hold those, solve again
             more = False
             for i in range(n):
@@ -170,6 +173,11 @@ def solve_one(
                     more = True
             if not more:
                 break
+        if not solved:
+            lam *= 4.0
+            if lam > _LAMBDA_MAX:
+                return it + 1, STATIONARY, cost
+            continue
         size = 0.0
         for i in range(n):
             size = max(size, abs(step[i]) * np.sqrt(damping[i]))

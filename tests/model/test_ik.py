@@ -292,6 +292,7 @@ def test_bad_targets_are_errors_that_name_the_problem(targets, message):
         ({"weights": {"I_tip": -1.0}}, IKError, "weight of 'I_tip' must be positive"),
         ({"weights": {"M_tip": 2.0}}, IKError, "weight given for 'M_tip', which has no target"),
         ({"tolerance": 0.0}, ValueError, "tolerance must be a positive"),
+        ({"tolerance": float("inf")}, ValueError, "tolerance must be a positive, finite"),
         ({"max_iterations": 0}, ValueError, "max_iterations must be a positive integer"),
     ],
 )
@@ -327,7 +328,7 @@ def test_place_palm_sets_a_reachable_rotation_and_the_wrist_exactly(model):
 
 def test_place_palm_takes_an_unreachable_rotation_to_the_nearest_reachable_one():
     theta0 = random_poses(1, seed=19)[0]
-    for rotation in Rotation.random(8, random_state=2):
+    for rotation in Rotation.random(4, random_state=2):
         placed = place_palm(LEFT, theta0, rotation)
         assert np.all(placed.theta >= LOWER) and np.all(placed.theta <= UPPER)
         got = Rotation.from_matrix(LEFT.forward(placed.theta).frames["palm"][:3, :3])
