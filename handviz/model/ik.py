@@ -229,12 +229,12 @@ def _free_mask(free: Iterable[str] | None, names: tuple[str, ...]) -> np.ndarray
     return mask
 
 
-def _start(theta0) -> np.ndarray:
+def _start(theta0, what: str = "start pose") -> np.ndarray:
     theta = as_theta_array(theta0).copy()
     try:
         check_theta(theta)
     except ParameterError as exc:
-        raise ParameterError(f"start pose: {exc}", exc.parameter, exc.value) from None
+        raise ParameterError(f"{what}: {exc}", exc.parameter, exc.value) from None
     return theta
 
 
@@ -510,11 +510,14 @@ def place_palm(
 
     from handviz.model.orientation import palm_angles
 
-    out = _start(theta)
+    out = _start(theta, "pose")
     gap = 0.0
     if rotation is not None:
         if not isinstance(rotation, Rotation):
-            matrix = np.asarray(rotation, dtype=float)
+            try:
+                matrix = np.array(rotation, dtype=float)
+            except (TypeError, ValueError):
+                matrix = np.empty(0)
             if matrix.shape != (3, 3) or not np.isfinite(matrix).all():
                 raise ValueError(
                     f"rotation must be a 3x3 matrix of finite numbers, got {rotation!r}"

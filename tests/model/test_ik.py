@@ -345,6 +345,10 @@ def test_place_palm_rejects_what_is_not_a_rotation_or_a_position():
         place_palm(RIGHT, "fist", np.diag([1.0, 1.0, -1.0]))
     with pytest.raises(ValueError, match="3x3 matrix"):
         place_palm(RIGHT, "fist", np.eye(4))
+    with pytest.raises(ValueError, match="3x3 matrix"):
+        place_palm(RIGHT, "fist", "upright")
+    with pytest.raises(ParameterError, match="pose: parameter 'yaw'"):
+        place_palm(RIGHT, {"yaw": 100.0}, np.eye(3))
     with pytest.raises(ValueError, match="position has z = nan"):
         place_palm(RIGHT, "fist", position=(0.0, 0.0, float("nan")))
     placed = place_palm(RIGHT, "fist", Rotation.identity())
