@@ -22,13 +22,20 @@ import numpy as np
 
 from handviz.model.fingers import FINGER_TABLE, SEGMENT_NAMES
 from handviz.model.hand import HandModel
-from handviz.model.kinematics import chain_constants, joints_from_frames, segment_frames
+from handviz.model.kinematics import (
+    FLEXION,
+    MCP_X,
+    MCP_Z,
+    YAW_PITCH_ROLL,
+    _ChainConstants,
+    chain_constants,
+    joints_from_frames,
+    segment_frames,
+)
 from handviz.model.parameters import DIP_PER_PIP, INDEX, N_PARAMETERS
 from handviz.model.sdf import PrimitiveSet
 
-DEG = np.pi / 180.0
 _SEG = {name: i for i, name in enumerate(SEGMENT_NAMES)}
-_YAW, _PITCH, _ROLL = INDEX["yaw"], INDEX["pitch"], INDEX["roll"]
 #: (finger index, segment indices proximal..distal) for T, I, M, R, L
 _FINGER_SEGMENTS = [[_SEG[name] for name in f.segment_names] for f in FINGER_TABLE]
 
@@ -95,60 +102,83 @@ class PoseBatch:
         """(M, 20, 3) joint positions."""
         return joints_from_frames(self.frames, self.data.k)
 
+    def joint_jacobians(self) -> np.ndarray:
+        """(M, 20, 3, 21): d joint / d theta, per degree or mm, in ``JOINT_NAMES`` order
+        (``-skew(p) @ a + c`` of the table of the segment carrying each joint)."""
+        from handviz.model.jacobian_kernels import point_jacobian_loop
 
-# Which segment each finger's parameters move, as index arrays for one scatter per kind.
-_PROX = np.array([segs[0] for segs in _FINGER_SEGMENTS])  # (5,)
-_SECOND = np.array([segs[1] for segs in _FINGER_SEGMENTS])  # (5,) middle, or the thumb's distal
-_DISTAL = np.array([segs[2] for segs in _FINGER_SEGMENTS[1:]])  # (4,) of I, M, R, L
-_MCP_SEG = np.array([s for segs in _FINGER_SEGMENTS for s in segs])
-_MCP_FINGER = np.array([fi for fi, segs in enumerate(_FINGER_SEGMENTS) for _ in segs])
-_MCP_X_COL = np.array([INDEX[FINGER_TABLE[fi].mcp_x] for fi in _MCP_FINGER])
-_MCP_Z_COL = np.array([INDEX[FINGER_TABLE[fi].mcp_z] for fi in _MCP_FINGER])
-_THIRD_COL = np.array([INDEX[f.flexion] for f in FINGER_TABLE])
+        out = np.empty((self.size, self.data.k.joint_segment.shape[0], 3, N_PARAMETERS))
+        point_jacobian_loop(self.tables, self.data.k.joint_segment, self.joints(), out)
+        return out
+
+
+#: Each finger's segments proximal to distal (-1 where the thumb has none), for the compiled
+#: kernels (which find the frames of a finger's pivots through it).
+_FINGER_SEGMENT_TABLE = np.array([segs + [-1] * (3 - len(segs)) for segs in _FINGER_SEGMENTS])
+
+
+def _segment_chains() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per segment, the elementary rotations that turn it, proximal to distal, as indices into
+    :func:`handviz.model.jacobian_kernels.pose_lines`' 22 lines, with their parameter and the
+    degrees of the line per degree of the parameter: (line, parameter, multiplier, length).
+
+    The palm turns by G = Ry(pitch) Rx(yaw) Rz(roll): pitch's axis is fixed, yaw's turns with
+    pitch, roll's with both; then mcp_x, mcp_z, the flexion, and the DIP by 2/3 of pip."""
+    palm = [(1, INDEX["pitch"], 1.0), (0, INDEX["yaw"], 1.0), (2, INDEX["roll"], 1.0)]
+    chains = {0: palm}
+    for f, finger in enumerate(FINGER_TABLE):
+        for k, segment in enumerate(finger.segment_names):
+            chain = palm + [(3 + f, INDEX[finger.mcp_x], 1.0), (8 + f, INDEX[finger.mcp_z], 1.0)]
+            if k >= 1:
+                chain.append((13 + f, INDEX[finger.flexion], 1.0))
+            if k == 2:
+                chain.append((17 + f, INDEX[finger.flexion], DIP_PER_PIP))
+            chains[_SEG[segment]] = chain
+    longest = max(len(c) for c in chains.values())
+    line = np.zeros((len(SEGMENT_NAMES), longest), np.int64)
+    param = np.zeros((len(SEGMENT_NAMES), longest), np.int64)
+    mult = np.zeros((len(SEGMENT_NAMES), longest))
+    length = np.zeros(len(SEGMENT_NAMES), np.int64)
+    for s, chain in chains.items():
+        length[s] = len(chain)
+        for e, (li, pi, m) in enumerate(chain):
+            line[s, e], param[s, e], mult[s, e] = li, pi, m
+    return line, param, mult, length
+
+
+_CHAINS = _segment_chains()
+_PITCH = INDEX["pitch"]
 
 
 def jacobian_tables(thetas: np.ndarray, frames: np.ndarray, data: ModelData) -> np.ndarray:
-    """(M, 15, 6, 21): the velocity of a point on each segment per unit of each parameter."""
-    m = thetas.shape[0]
-    rot, trans = frames[..., :3, :3], frames[..., :3, 3]  # (M, 15, 3, 3), (M, 15, 3)
-    wrist = thetas[:, None, :3]
-    g = rot[:, 0]
-    pitch = np.deg2rad(thetas[:, _PITCH])
-    # axes: yaw Ry(pitch) e_x, pitch e_y, roll G e_z; MCP flexion G e_x, abduction R_prox e_z;
-    # every further flexion of a finger turns about R_prox e_x
-    axes = np.empty((m, 22, 3))
-    axes[:, 0] = np.stack([np.cos(pitch), np.zeros(m), -np.sin(pitch)], axis=-1)
-    axes[:, 1] = [0.0, 1.0, 0.0]
-    axes[:, 2] = g[:, :, 2]
-    axes[:, 3:8] = g[:, None, :, 0]
-    axes[:, 8:13] = rot[:, _PROX][..., 2]
-    axes[:, 13:18] = rot[:, _PROX][..., 0]
-    axes[:, 18:22] = rot[:, _PROX[1:]][..., 0]
-    pivots = np.empty((m, 22, 3))
-    pivots[:, 0:3] = wrist
-    mcp = np.einsum("mij,fj->mfi", g, data.mcp) + wrist
-    pivots[:, 3:8] = mcp
-    pivots[:, 8:13] = mcp
-    pivots[:, 13:18] = (rot[:, _PROX] @ data.second[..., None])[..., 0] + trans[:, _PROX]
-    middle = _SECOND[1:]
-    pivots[:, 18:22] = (rot[:, middle] @ data.dip[..., None])[..., 0] + trans[:, middle]
-    lines = np.empty((m, 22, 6))
-    lines[..., :3] = axes
-    lines[..., 3:] = cross(pivots, axes)
-    lines *= DEG
-    # parameter-major while filling, one scatter per kind
-    out = np.zeros((m, len(SEGMENT_NAMES), N_PARAMETERS, 6))
-    out[:, :, :3, 3:] = np.eye(3)  # translations move every segment alike
-    out[:, :, _YAW] = lines[:, None, 0]
-    out[:, :, _PITCH] = lines[:, None, 1]
-    out[:, :, _ROLL] = lines[:, None, 2]
-    out[:, _MCP_SEG, _MCP_X_COL] = lines[:, 3 + _MCP_FINGER]
-    out[:, _MCP_SEG, _MCP_Z_COL] = lines[:, 8 + _MCP_FINGER]
-    pip = lines[:, 13:18]
-    out[:, _SECOND, _THIRD_COL] = pip
-    # the DIP coupling: pip_F also turns the distal phalanx about the DIP, by 2/3
-    out[:, _DISTAL, _THIRD_COL[1:]] = pip[:, 1:] + DIP_PER_PIP * lines[:, 18:22]
-    return np.ascontiguousarray(np.swapaxes(out, 2, 3))
+    """(M, 15, 6, 21): the velocity of a point on each segment per unit of each parameter.
+
+    The 22 elementary rotations (:func:`handviz.model.jacobian_kernels.pose_lines`: the palm's
+    three about the wrist, each finger's MCP flexion and abduction about its MCP, its flexion
+    about the PIP or the thumb's IP, the DIP of I, M, R, L) summed per segment and parameter
+    along the segment's chain (:func:`_segment_chains`). One compiled loop over the poses
+    (:func:`handviz.model.jacobian_kernels.table_loop`).
+    """
+    from handviz.model.jacobian_kernels import table_loop  # numba: loaded on first use
+
+    thetas = np.ascontiguousarray(thetas, dtype=np.float64)
+    out = np.empty((thetas.shape[0], len(SEGMENT_NAMES), 6, N_PARAMETERS))
+    table_loop(
+        thetas, np.ascontiguousarray(frames, dtype=np.float64), _FINGER_SEGMENT_TABLE, _PITCH,
+        data.mcp, data.second, data.dip, *_CHAINS, out,
+    )  # fmt: skip
+    return out
+
+
+def kernel_constants(k: _ChainConstants) -> tuple:
+    """The fixed arguments of the compiled kinematics of one hand, as one tuple: what
+    :func:`handviz.model.fk_kernels.frame_loop`, :func:`~handviz.model.fk_kernels.joint_loop` and
+    :func:`handviz.model.jacobian_kernels.pose_tables` take besides the pose, and each joint's
+    segment (the order of :mod:`handviz.model.ik_kernels`' ``kin``)."""
+    return (
+        MCP_X, MCP_Z, FLEXION, YAW_PITCH_ROLL, k.j, k.m, k.q, k.lengths, DIP_PER_PIP,
+        _FINGER_SEGMENT_TABLE, _PITCH, *_CHAINS, k.joint_segment,
+    )  # fmt: skip
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
