@@ -98,6 +98,9 @@ class SegmentationParams:
     labels_overrule_mm: float = 20.0
     label_turn_mm: float = 30.0
     label_turn_margin: float = 0.3
+    #: a try cut at a wrist whose hand part the forest calls hand this surely (mean share)
+    #: is not tried the other way round
+    sure_hand_share: float = 0.5
     #: a try whose hand part the forest calls hand less than this (mean share) is no hand
     min_hand_share: float = 0.1
     #: the forest reads every other limb pixel (a checkerboard; the rest take their
@@ -273,6 +276,11 @@ class _Coarse:
         # the asked ones in its 3 x 3 neighbourhood, so single pixels the forest got wrong
         # (noise on a real palm) do not make holes either
         asked = limbs.copy()
+        pieces, n = ndi.label(limbs, structure=_CROSS)
+        if n:  # only the limbs that could hold a hand (a limb's pieces join in pieces of hands)
+            pitch = d * np.float32(s / f)
+            area = np.bincount(pieces.ravel(), weights=(pitch * pitch).ravel(), minlength=n + 1)
+            asked &= (area >= 0.5 * p.min_hand_area_mm2)[pieces]
         if p.classify_checkerboard:
             asked &= (np.add.outer(np.arange(d.shape[0]), np.arange(d.shape[1])) % 2) == 0
         rows, cols = np.nonzero(asked)
@@ -707,6 +715,7 @@ def segment_hands(
     frame: DepthFrame,
     params: SegmentationParams | None = None,
     near: tuple[float, float] | None = None,
+    best_only: bool = False,
 ) -> list[HandSegment]:
     """Every hand found in a full depth frame, each cut at its wrist, best first (one a limb).
 
@@ -726,7 +735,12 @@ def segment_hands(
         candidates.sort(key=lambda k: coarse.distance(k, point, intr))
         candidates = candidates[:1]
     tried, tries, cut_parts = [], [], {}
+    # no try of a limb can score more than its nearest point with the best rank and all hand
+    bound = 2 * p.rank_bonus_mm + p.label_weight_mm
     for limb in candidates:
+        best_so_far = max((t[0] for t in tries), default=-np.inf)
+        if best_only and point is None and bound - coarse.nearest(limb) <= best_so_far:
+            continue
         for reverse in (False, True):
             found, info = _find_hand(coarse, limb, intr, p, reverse)
             if "rejected" in info and np.isfinite(found[5]) and info["hand_area_mm2"] > 0:
@@ -742,11 +756,17 @@ def segment_hands(
                 info["score"] = -gap
             if "rejected" not in info:
                 tries.append((info["score"], found, info))
+                if (
+                    point is None
+                    and info["cut"].startswith(("narrowing", "labels"))
+                    and info["hand_share"] >= p.sure_hand_share
+                ):
+                    break  # cut at a wrist, the hand's end sure: the other way round rarely is
     best: dict[int, tuple] = {}
     for score, found, info in tries:  # the best try of each limb
         if info["limb"] not in best or score > best[info["limb"]][0]:
             best[info["limb"]] = (score, found, info)
-    ranked = sorted(best.values(), key=lambda t: -t[0])[: p.max_hands]
+    ranked = sorted(best.values(), key=lambda t: -t[0])[: 1 if best_only else p.max_hands]
     hands = []
     for _, found, info in ranked:
         found = _filled(coarse, _with_small_pieces(coarse, found, intr, p, cut_parts), intr, p)
@@ -768,7 +788,7 @@ def segment_hand(
 
     Raises :class:`SegmentationError` when there is none; the message says what was seen.
     """
-    return segment_hands(frame, params, near)[0]
+    return segment_hands(frame, params, near, best_only=True)[0]
 
 
 def _near(frame: DepthFrame, near: tuple[float, float], p: SegmentationParams) -> np.ndarray:

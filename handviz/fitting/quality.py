@@ -11,7 +11,8 @@ ImageEvidence`, with the whole frame's depth around the hand):
 - ``data_on_model``: the share of the observed hand the model's silhouette covers;
 - ``free_space``: the share of the model's visible surface where the sensor saw through it
   (a surface farther than the model by more than a margin);
-- ``past_tips``: the share of probes just beyond the outstretched fingertips that land on a
+- ``past_tips``: the share of probes just beyond the four fingertips (the fingers in the image
+  plane) that land on a
   surface at the fingertip's depth (data continuing past the fingers: the sign of a hand fitted
   to the end of a forearm, fingers along the arm);
 - ``explained``: the share of the hand's points within ``explained_mm`` of the model.
@@ -51,6 +52,8 @@ class QualitySettings(Knobs):
     #: surface must be to count as the data continuing (mm)
     tip_probes_mm: tuple[float, ...] = (20.0, 35.0, 50.0)
     tip_depth_mm: float = 25.0
+    #: only fingers in the image plane are probed: the z of their tip's direction at most this
+    max_tip_towards: float = 0.6
     #: the model's silhouette is drawn from surface samples this many pixels apart (at the
     #: hand's depth), at least min_sample_mm
     sample_px: float = 1.4
@@ -87,8 +90,9 @@ class FitQuality:
         return out
 
 
-_TIPS = [JOINT_NAMES.index(f.tip) for f in FINGER_TABLE]
-_DISTAL = [SEGMENT_NAMES.index(f.segment_names[-1]) for f in FINGER_TABLE]
+# the four fingers (the thumb points aside: beyond its tip there is no arm to find)
+_TIPS = [JOINT_NAMES.index(f.tip) for f in FINGER_TABLE if f.coupled]
+_DISTAL = [SEGMENT_NAMES.index(f.segment_names[-1]) for f in FINGER_TABLE if f.coupled]
 
 
 def _surface_samples(data: ModelData, spacing: float) -> tuple[np.ndarray, np.ndarray]:
@@ -205,6 +209,8 @@ def _past_tips(data, theta, image, model, seen, s: QualitySettings) -> float:
     hits = total = 0
     for tip, seg in zip(_TIPS, _DISTAL, strict=True):
         direction = frames[seg, :3, 1]  # a phalanx's rest axis is y
+        if abs(direction[2]) > s.max_tip_towards:
+            continue  # a finger pointing at the camera (or away): its probes read nothing
         for along in s.tip_probes_mm:
             p = joints[tip] + along * direction
             z = -p[2]
@@ -217,6 +223,13 @@ def _past_tips(data, theta, image, model, seen, s: QualitySettings) -> float:
             total += 1
             hits += bool(seen[row, col] > 0 and abs(seen[row, col] - z) <= s.tip_depth_mm)
     return hits / total if total else 0.0
+
+
+def judge(quality: FitQuality, settings: QualitySettings) -> tuple[str, str]:
+    """The verdict and its reason of a quality's measures under (other) thresholds."""
+    q = quality
+    return _verdict(q.model_on_data, q.data_on_model, q.free_space, q.past_tips, q.explained,
+                    settings)  # fmt: skip
 
 
 def _verdict(model_on_data, data_on_model, free_space, past_tips, explained, s) -> tuple:

@@ -15,6 +15,7 @@ from handviz.model.sdf import signed_distance
 
 @pytest.mark.parametrize("kind", sorted(SCENE_KINDS))
 def test_each_kind_draws_the_posed_hand_it_names(kind):
+    with_arm = 0
     for seed in range(3):
         scene = random_scene(np.random.default_rng([seed, 5]), kind=kind)
         assert scene.kind == kind and scene.side in ("right", "left")
@@ -30,8 +31,9 @@ def test_each_kind_draws_the_posed_hand_it_names(kind):
         frames = model.forward(scene.theta).frame_array
         d = np.abs(signed_distance(points, model.primitives(), frames))
         assert np.median(d) < 6.0, (kind, seed, scene.side, np.median(d))
-        if kind != "reach":  # a forearm pointing at the camera may hide behind its hand
-            assert (scene.labels == ARM).any()
+        with_arm += bool((scene.labels == ARM).any())
+    # an arm holds the hand (it may hide behind the hand, pointing at the camera)
+    assert with_arm >= 2
 
 
 def test_scenes_repeat_from_their_seed_and_keep_to_the_options():
