@@ -57,6 +57,13 @@ def _exact(rotations: Rotation) -> tuple[np.ndarray, np.ndarray]:
     return np.minimum(angles, _HI), first_ok | second_ok
 
 
+def exact_palm_angles(rotation: Rotation) -> np.ndarray | None:
+    """The angles (yaw, pitch, roll) inside the ranges that give ``rotation`` exactly, or
+    None where it is not reachable (no search for the nearest)."""
+    angles, reachable = _exact(Rotation.concatenate([rotation]))
+    return angles[0] if reachable[0] else None
+
+
 def palm_angles(rotation: Rotation | np.ndarray) -> tuple[np.ndarray, float]:
     """The angles (yaw, pitch, roll, degrees, inside their ranges) of the reachable palm
     orientation nearest to ``rotation`` (a SciPy Rotation or a 3x3 matrix), and the angle in
