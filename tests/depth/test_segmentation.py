@@ -338,3 +338,23 @@ def test_no_hand_says_what_was_seen():
     wall = DepthFrame(np.full(KINECT_V1.shape, 1200.0, np.float32), KINECT_V1, index=3)
     with pytest.raises(SegmentationError, match="bodies, walls and tables .* 100 %"):
         segment_hand(wall)
+
+
+def test_demo_frame_51_is_cut_at_its_wrist_like_its_neighbours(model):
+    # The width profile of open_to_fist's frame 51 rises by a quarter 40 mm below the wrist
+    # (a slice of forearm seen wider, 50 against 40 mm), which the profile alone took for the
+    # wrist: the segment kept the forearm (11,822 points reaching 125 mm lower than frames 50
+    # and 52, which have ~6,700). The forest sees the arm turn to hand at the wrist and
+    # overrules a profile that disagrees with it by more than labels_overrule_mm.
+    from handviz.resources import resource_dir
+
+    rec = open_recording(resource_dir("demo_data") / "open_to_fist.npz")
+    counts = {}
+    for k in (50, 51, 52):
+        seg = segment_hand(rec[k])
+        palm = model.forward(rec.theta[k]).frames["palm"]
+        below = (seg.points - palm[:3, 3]) @ palm[:3, 1]
+        assert below.min() > -25.0, (k, below.min())
+        counts[k] = seg.n_points
+    assert abs(counts[51] - counts[50]) < 0.15 * counts[50]
+    assert abs(counts[51] - counts[52]) < 0.15 * counts[52]
