@@ -1,10 +1,15 @@
-"""Viewer figures: slider change to updated scene; streaming 20k points a frame at 30 fps.
+"""Viewer figures: an idle server's cost; slider change to updated scene; streaming; tracking.
 
-Goals (issue 6):
-- a slider change reaches the scene update on the server in under 10 ms;
+Goals:
+- with no tab open, `handviz serve` on the demo uses under 1 % of a core; with one tab playing
+  the demo, under 30 % (issue 16);
+- a slider change reaches the scene update on the server in under 10 ms (issue 6);
 - a 30 fps recording with 20k points a frame streams from the server at 30 frames per second.
 
 How it measures (no timed assertions; figures beside the goals):
+- served: `handviz serve` as `make serve` runs it, in its own process (tests.support.serve):
+  the CPU of it and its fitting process over 10 s with no tab open (after 5 s of start-up),
+  then with one tab (headless Chromium, whose own CPU is not counted) paused and playing.
 - slider: a protocol-level client in its own process (tests.support.probe: the websocket
   messages of a tab) sends slider updates at the browser's rate (20 a second). "server" is
   from the moment the update message is taken off the websocket to the moment the hand's new
@@ -17,9 +22,13 @@ How it measures (no timed assertions; figures beside the goals):
   Chromium as the client (software WebGL; skipped with --no-browser), counting the clouds the
   page renders.
 
+- tracking: the demo tracked while it plays to one client: fits per second, frames skipped,
+  and how many frames behind the playback each tracked fit came back.
+
 Run: python benchmarks/viewer.py [--seconds 8] [--no-browser]
-The README's pictures: python benchmarks/viewer.py --screenshot web_assets/img/viewer-fitted.png
-(needs the demo recordings) and --teaching-screenshot web_assets/img/viewer-teaching.png
+The README's pictures: python benchmarks/viewer.py --first-screen
+web_assets/img/viewer-first-screen.png, --screenshot web_assets/img/viewer-fitted.png (the
+demo's frame 20 fitted) and --teaching-screenshot web_assets/img/viewer-teaching.png
 """
 
 from __future__ import annotations
@@ -42,10 +51,13 @@ from viser import _messages  # noqa: E402
 
 from handviz import HandModel  # noqa: E402
 from handviz.viewer.app import ViewerApp  # noqa: E402
-from handviz.viewer.backends import Backends  # noqa: E402
-from handviz.viewer.playback import RecordingFeed  # noqa: E402
+from handviz.viewer.feeds import RecordingFeed, demo_recordings  # noqa: E402
+from handviz.viewer.fitting import FitPanel  # noqa: E402
+from handviz.viewer.teaching import TeachPanel  # noqa: E402
+from handviz.viewer.view import ViewPanel  # noqa: E402
 from tests.support.browser import CHROMIUM, chromium  # noqa: E402
 from tests.support.probe import Probe  # noqa: E402
+from tests.support.serve import cpu_share, serve_process  # noqa: E402
 
 
 def free_port() -> int:
@@ -158,8 +170,9 @@ def measure_slider(app: ViewerApp, n: int = 120) -> tuple[list[float], list[floa
 
 def stream(app: ViewerApp, model: HandModel, seconds: float, browser: bool) -> dict:
     rec = CloudRecording(model)
-    app.max_points.value = 20_000
-    app.fitting.colour.value = False  # the figure is the stream itself
+    view = app.panel(ViewPanel)
+    view.max_points.value = 20_000
+    view.colour.value = False  # the figure is the stream itself
     out: dict = {}
     page = None
     browser_stack = contextlib.ExitStack()  # Chromium, then Playwright, closed at the end
@@ -187,7 +200,7 @@ def stream(app: ViewerApp, model: HandModel, seconds: float, browser: bool) -> d
               requestAnimationFrame(tick); }"""
         )
     app.player.loop = True
-    app.load_feed(RecordingFeed(rec, "20k points at 30 fps"))
+    app.session.load_feed(RecordingFeed(rec, "20k points at 30 fps"))
     time.sleep(1.0)  # warm up
     client = None if browser else run_client("stream", app.url, str(seconds))
     time.sleep(1.5)  # the client connects and settles
@@ -211,35 +224,117 @@ def stream(app: ViewerApp, model: HandModel, seconds: float, browser: bool) -> d
 
 
 def demo_figures(seconds: float) -> dict | None:
-    """The bundled demo recording as the viewer plays it: segmentation, distance colours, and
-    tracking beside it (the real backends; None where they are not installed)."""
-    from handviz.viewer.app import demo_recordings
-    from handviz.viewer.backends import discover
-
-    backends = discover()
+    """The bundled demo recording as the viewer plays it to one client (segmentation, distance
+    colours), then tracked while it plays: fits per second, frames skipped, and how many frames
+    behind the playback each tracked fit came back."""
     demos = demo_recordings()
-    if not (backends.segment_hand and demos):
+    if not demos:
         return None
-    app = ViewerApp(backends=backends, port=free_port())
-    client = run_client("stream", app.url, str(seconds))
+    app = ViewerApp(port=free_port())
+    client = run_client("stream", app.url, str(2 * seconds + 12))
     try:
+        fit = app.panel(FitPanel)
         app.player.loop = True
-        app.open_recording(demos[0])
+        app.session.open_recording(demos[0])
         time.sleep(1.5)
         shown0, t0 = app.player.frames_shown, time.perf_counter()
+        cpu0 = time.process_time()
         time.sleep(seconds)
-        out = {"shown_per_s": (app.player.frames_shown - shown0) / (time.perf_counter() - t0)}
+        wall = time.perf_counter() - t0
+        out = {
+            "shown_per_s": (app.player.frames_shown - shown0) / wall,
+            "cpu_share": (time.process_time() - cpu0) / wall,
+        }
+        app.panel(ViewPanel).colour.value = False
+        fit.runner.wait_ready()
+        fit.track.value = True
+        time.sleep(3.0)  # the first frame is a global search
+        worker = fit.worker
+        done0, drop0, t0 = worker.completed, worker.dropped, time.perf_counter()
+        behind = []
+        while time.perf_counter() - t0 < seconds:
+            done = worker.completed
+            time.sleep(0.01)
+            if worker.completed != done and fit.behind is not None:
+                behind.append(fit.behind)
+        wall = time.perf_counter() - t0
+        out["tracked_per_s"] = (worker.completed - done0) / wall
+        out["dropped_per_s"] = (worker.dropped - drop0) / wall
+        out["behind"] = behind
         out.update(client_result(client))
-        if backends.has_fitting:
-            app.fitting.colour.value = False
-            app.fitting.track.value = True
-            time.sleep(6.0)  # the fitting process starts; the first frame is a global search
-            done0, drop0, t0 = app.fit_worker.completed, app.fit_worker.dropped, time.perf_counter()
-            time.sleep(seconds)
-            wall = time.perf_counter() - t0
-            out["tracked_per_s"] = (app.fit_worker.completed - done0) / wall
-            out["dropped_per_s"] = (app.fit_worker.dropped - drop0) / wall
         return out
+    finally:
+        app.stop()
+
+
+def served_figures(seconds: float, browser: bool) -> dict:
+    """``handviz serve`` as ``make serve`` starts it, in its own process: its CPU (with its
+    fitting process) with no tab open, then with one tab (headless Chromium; a protocol-level
+    client with --no-browser) playing the demo."""
+    out = {}
+    with serve_process(free_port(), free_port()) as served:
+        time.sleep(5.0)  # start-up settles
+        out["idle"] = cpu_share(served.process.pid, 10.0)
+        stack = contextlib.ExitStack()
+        if browser:
+            from playwright.sync_api import sync_playwright
+
+            pw = sync_playwright().start()
+            stack.callback(pw.stop)
+            ctx = stack.enter_context(chromium(pw, {"width": 1200, "height": 800}))
+            page = ctx.new_page()
+            page.goto(served.url)
+            page.wait_for_function(
+                "() => window.__viserMutable && window.__viserMutable.nodeRefFromName['/cloud']"
+            )
+            page.get_by_role("tab", name="Playback").click()
+            time.sleep(10.0)  # the fitting process starts and warms up when a tab opens
+            out["one_tab_paused"] = cpu_share(served.process.pid, seconds)
+            page.get_by_role("button", name="Play").click()
+        else:
+            probe = Probe(served.url)
+            stack.callback(probe.close)
+            time.sleep(10.0)
+            out["one_tab_paused"] = cpu_share(served.process.pid, seconds)
+            probe.click("Play")
+        time.sleep(4.0)  # a loop of the demo: its frames are prepared once
+        out["one_tab_playing"] = cpu_share(served.process.pid, seconds)
+        out["client"] = "headless Chromium" if browser else "protocol-level client"
+        stack.close()
+    return out
+
+
+def _open_page(app_url: str, viewport: dict, ctx, tab: str, ready_node: str = "/hand/cylinders"):
+    page = ctx.new_page()
+    page.goto(app_url)
+    page.wait_for_function(
+        f"() => window.__viserMutable && window.__viserMutable.nodeRefFromName['{ready_node}']"
+    )
+    page.wait_for_timeout(1500)
+    page.evaluate(
+        """() => document.querySelectorAll('.mantine-Notification-root button')
+        .forEach(b => b.click())"""
+    )
+    page.get_by_role("tab", name=tab).click()
+    return page
+
+
+def first_screen(path: Path) -> None:
+    """What a newcomer sees after ``make serve``: the demo paused on its first frame."""
+    from playwright.sync_api import sync_playwright
+
+    from handviz.cli import build_parser
+    from handviz.viewer.commands import start
+
+    args = build_parser("serve").parse_args(["serve", "--port", str(free_port()), "--no-api"])
+    app, _, messages = start(args)
+    try:
+        viewport = {"width": 1200, "height": 800}
+        with sync_playwright() as pw, chromium(pw, viewport) as ctx:
+            page = _open_page(app.url, viewport, ctx, "Pose", "/cloud")
+            page.wait_for_timeout(4000)  # software WebGL: let it draw a few frames
+            page.screenshot(path=str(path))
+        print(f"wrote {path}", *messages)
     finally:
         app.stop()
 
@@ -248,46 +343,24 @@ def screenshot(path: Path, frame: int) -> None:
     """The README's picture: the demo recording's frame ``frame`` fitted, in headless Chromium."""
     from playwright.sync_api import sync_playwright
 
-    from handviz.viewer.app import demo_recordings
-    from handviz.viewer.backends import discover
-    from handviz.viewer.scene import camera_view_of
-
-    backends = discover()
     demos = demo_recordings()
-    if not (backends.has_fitting and backends.segment_hand and demos):
-        raise SystemExit(f"the screenshot needs depth, fitting and demo_data/: {backends.missing}")
-    app = ViewerApp(backends=backends, port=free_port())
+    if not demos:
+        raise SystemExit("the screenshot needs the demo recordings in demo_data/")
+    app = ViewerApp(port=free_port())
     try:
-        app.open_recording(demos[0])
-        app.player.pause()
+        session, fit = app.session, app.panel(FitPanel)
+        session.open_recording(demos[0], play=False)
         app.player.seek(frame)
-        while app.current is None or app.current.index != frame:
+        while session.current is None or session.current.index != frame:
             time.sleep(0.05)
-        app.fit_current()
+        fit.fit_current()
         time.sleep(0.5)
-        app.fit_worker.idle(120)
-        print(app.fitting.status.content.replace("**", ""))
-        print(app.fitting.truth_text.content.replace("**", ""))
-        app.cloud_apart.value = True
-        joints = app.model.forward(app.store.theta).joint_array
-        seen = np.concatenate([joints, joints + app.scene.CLOUD_APART_OFFSET])
-        position, look_at = camera_view_of(seen, margin=0.85)
-        # the panel covers the right third: aim a little right of the middle of what is seen
-        app.server.initial_camera.position = position + np.array([110.0, 0.0, 0.0])
-        app.server.initial_camera.look_at = look_at + np.array([110.0, 0.0, 0.0])
+        fit.worker.idle(120)
+        print(fit.status.content.replace("**", ""))
+        print(fit.truth_text.content.replace("**", ""))
         with sync_playwright() as pw, chromium(pw, {"width": 1280, "height": 760}) as ctx:
-            page = ctx.new_page()
-            page.goto(app.url)
-            page.wait_for_function(
-                "() => window.__viserMutable && window.__viserMutable.nodeRefFromName['/cloud']"
-            )
-            page.wait_for_timeout(1500)
-            page.evaluate(
-                """() => document.querySelectorAll('.mantine-Notification-root button')
-                .forEach(b => b.click())"""
-            )
-            page.get_by_role("tab", name="Fit").click()
-            page.wait_for_timeout(4000)  # software WebGL: let it draw a few frames
+            page = _open_page(app.url, {}, ctx, "Fit", "/cloud")
+            page.wait_for_timeout(4000)
             page.screenshot(path=str(path))
         print(f"wrote {path}")
     finally:
@@ -295,32 +368,21 @@ def screenshot(path: Path, frame: int) -> None:
 
 
 def teaching_screenshot(path: Path) -> None:
-    """The teaching view: the index middle phalanx's chain, two factors applied (P1, P2)."""
+    """The teaching view: the index middle phalanx's chain, two factors applied (P1, P2), after
+    "Look at the whole path"."""
     from playwright.sync_api import sync_playwright
 
-    from handviz.viewer.scene import camera_view_of
-
-    app = ViewerApp(backends=Backends(), port=free_port())
+    app = ViewerApp(port=free_port())
     try:
-        app.store.set_values({"x": 90.0, "z": -60.0, "pitch": 25.0, "mcp_x_I": 35.0, "pip_I": 70.0})
-        app.teaching.show.value = True
-        app.teaching.step.value = 2
-        position, look_at = camera_view_of(app.teaching.view_points(), margin=0.75)
-        app.server.initial_camera.position = position + np.array([70.0, 0.0, 0.0])
-        app.server.initial_camera.look_at = look_at + np.array([70.0, 0.0, 0.0])
+        teach = app.panel(TeachPanel)
+        app.store.set_values(
+            {"x": 20.0, "y": -60.0, "z": -520.0, "pitch": 25.0, "mcp_x_I": 35.0, "pip_I": 70.0}
+        )
+        teach.show.value = True
+        teach.step.value = 2
         with sync_playwright() as pw, chromium(pw, {"width": 1280, "height": 860}) as ctx:
-            page = ctx.new_page()
-            page.goto(app.url)
-            page.wait_for_function(
-                "() => window.__viserMutable && "
-                "window.__viserMutable.nodeRefFromName['/teaching/segment']"
-            )
-            page.wait_for_timeout(1500)
-            page.evaluate(
-                """() => document.querySelectorAll('.mantine-Notification-root button')
-                .forEach(b => b.click())"""
-            )
-            page.get_by_role("tab", name="Teach").click()
+            page = _open_page(app.url, {}, ctx, "Teach", "/teaching/segment")
+            page.get_by_role("button", name="Look at the whole path").click()
             page.wait_for_timeout(4000)
             page.screenshot(path=str(path))
         print(f"wrote {path}")
@@ -336,15 +398,21 @@ def main() -> None:
         return
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=8.0)
-    parser.add_argument("--no-browser", action="store_true", help="skip the Chromium run")
+    parser.add_argument("--no-browser", action="store_true", help="skip the Chromium runs")
     parser.add_argument(
-        "--screenshot", type=Path, metavar="PNG", help="only write the README's picture"
+        "--first-screen", type=Path, metavar="PNG", help="only write the first screen's picture"
+    )
+    parser.add_argument(
+        "--screenshot", type=Path, metavar="PNG", help="only write the fitted frame's picture"
     )
     parser.add_argument("--frame", type=int, default=20, help="the frame fitted in the picture")
     parser.add_argument(
         "--teaching-screenshot", type=Path, metavar="PNG", help="only write the teaching picture"
     )
     args = parser.parse_args()
+    if args.first_screen:
+        first_screen(args.first_screen)
+        return
     if args.screenshot:
         screenshot(args.screenshot, args.frame)
         return
@@ -352,11 +420,23 @@ def main() -> None:
         teaching_screenshot(args.teaching_screenshot)
         return
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    browser = not args.no_browser and Path(CHROMIUM).exists()
+    print(f"load average {os.getloadavg()[0]:.2f} (2 cores shared)")
+    v = served_figures(args.seconds, browser)
+    print("handviz serve on the demo recording (its process and its fitting process):")
+    print(
+        f"  no tab open   CPU {100 * v['idle']:5.1f}% of a core over 10 s   goal < 1%   ratio "
+        f"{100 * v['idle']:.2f}"
+    )
+    print(f"  one tab       CPU {100 * v['one_tab_paused']:5.1f}% paused ({v['client']})")
+    print(
+        f"  one tab       CPU {100 * v['one_tab_playing']:5.1f}% playing the demo   goal < 30%   "
+        f"ratio {v['one_tab_playing'] / 0.30:.2f}"
+    )
     model = HandModel()
-    app = ViewerApp(model=model, backends=Backends(), port=free_port())
+    app = ViewerApp(model=model, port=free_port())
     try:
         server_ms, round_ms = measure_slider(app)
-        print(f"load average {os.getloadavg()[0]:.2f} (2 cores shared)")
         print("slider change -> hand update, idle viewer, one client:")
         print(
             f"  server        {percentiles(server_ms)}   goal < 10 ms   ratio p95/goal "
@@ -382,14 +462,21 @@ def main() -> None:
             print("the demo recording (hand segmentation, points coloured by distance):")
             print(
                 f"  shown         {d['shown_per_s']:6.1f} frames/s   (a 30 fps recording)   "
-                f"received {d['received_per_s']:.1f}/s by the client"
+                f"received {d['received_per_s']:.1f}/s by the client, viewer CPU "
+                f"{100 * d['cpu_share']:.0f}%"
             )
-            if "tracked_per_s" in d:
+            print(
+                f"  tracking      {d['tracked_per_s']:6.1f} fits/s while playing (colours "
+                f"off), {d['dropped_per_s']:.1f} frames/s skipped"
+            )
+            if d["behind"]:
+                b = np.asarray(d["behind"])
                 print(
-                    f"  tracking      {d['tracked_per_s']:6.1f} fits/s while playing (colours "
-                    f"off), {d['dropped_per_s']:.1f} frames/s skipped"
+                    f"  tracking lag  median {np.median(b):.0f} frames, p90 "
+                    f"{np.percentile(b, 90):.0f}, max {b.max()} behind the playback "
+                    f"({len(b)} fits)"
                 )
-        if not args.no_browser and Path(CHROMIUM).exists():
+        if browser:
             b = stream(app, model, args.seconds, browser=True)
             print("streaming into headless Chromium (software WebGL on the same 2 cores):")
             print(

@@ -13,10 +13,10 @@ from handviz.depth.sources import LIVE_SOURCE_NAMES
 def configure_serve(p: argparse.ArgumentParser) -> None:
     p.description = (
         "Start the viser viewer and pose editor and, beside it, the REST service. "
-        "With no source it plays the bundled demo recording."
+        "With no source it shows the bundled demo recording, paused on its first frame."
     )
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--recording", type=Path, metavar="PATH", help="a recording to play")
+    src.add_argument("--recording", type=Path, metavar="PATH", help="a recording to show")
     src.add_argument("--source", choices=LIVE_SOURCE_NAMES, help="a live source instead")
     src.add_argument("--no-data", action="store_true", help="the model alone, no depth frames")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
@@ -29,40 +29,39 @@ def configure_serve(p: argparse.ArgumentParser) -> None:
 def start(args: argparse.Namespace, backends=None, demo_dir: Path | None = None):
     """Start the viewer and the REST service; returns (app, api handle or None, messages).
 
-    ``backends`` and ``demo_dir`` replace the discovered ones (tests).
+    A recording (the first demo one by default) starts paused on its first frame. ``backends``
+    and ``demo_dir`` replace the real ones (tests).
     """
-    from handviz.viewer.app import DEMO_DIR, ViewerApp, demo_recordings
+    from handviz.api import create_app
+    from handviz.api.server import start_in_thread
+    from handviz.viewer.app import ViewerApp
+    from handviz.viewer.feeds import DEMO_DIR, demo_recordings
 
     app = ViewerApp(
         host=args.host, port=args.port, backends=backends, demo_dir=demo_dir or DEMO_DIR
     )
+    session = app.session
     messages = []
     if app.port != args.port:
         messages.append(f"port {args.port} was busy: the viewer took {app.port}")
     if args.recording is not None:
-        if not app.open_recording(args.recording):
-            messages.append(f"recording {args.recording} not loaded: {app.notices[-1][1]}")
+        if not session.open_recording(args.recording, play=False):
+            messages.append(f"recording {args.recording} not loaded: {app.notices.kept[-1][1]}")
     elif args.source is not None:
-        if not app.open_source(args.source):
-            messages.append(f"source {args.source} not opened: {app.notices[-1][1]}")
+        if not session.open_source(args.source):
+            messages.append(f"source {args.source} not opened: {app.notices.kept[-1][1]}")
     elif not args.no_data:
-        demos = demo_recordings(app.demo_dir)
-        if not app.backends.has_depth:
-            messages.append(f"no demo recording: {app.backends.why_missing('depth')}")
-        elif not demos:
-            messages.append(f"no demo recording in {app.demo_dir}: showing the model alone")
-        elif not app.open_recording(demos[0]):
-            messages.append(f"demo recording not loaded: {app.notices[-1][1]}")
+        demos = demo_recordings(session.demo_dir)
+        if not demos:
+            messages.append(f"no demo recording in {session.demo_dir}: showing the model alone")
+        elif not session.open_recording(demos[0], play=False):
+            messages.append(f"demo recording not loaded: {app.notices.kept[-1][1]}")
     api = None
     if not args.no_api:
-        if not app.backends.has_api:
-            messages.append(f"REST service not started: {app.backends.why_missing('api')}")
-        else:
-            try:
-                api_app = app.backends.create_api_app(model=app.model)
-                api = app.backends.start_api(api_app, args.host, args.api_port)
-            except (OSError, RuntimeError, SystemExit) as exc:
-                messages.append(f"REST service not started (--api-port {args.api_port}): {exc}")
+        try:
+            api = start_in_thread(create_app(model=app.model), args.host, args.api_port)
+        except (OSError, RuntimeError, SystemExit) as exc:
+            messages.append(f"REST service not started (--api-port {args.api_port}): {exc}")
     return app, api, messages
 
 

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
 
 import numpy as np
 import viser
 
 from handviz.model import HandModel
 from handviz.model.mesh import export_mesh
+from handviz.viewer.context import Panel, ViewerContext
 from handviz.viewer.pose import pose_document
 
 
@@ -20,25 +20,26 @@ def export_bytes(model: HandModel, theta: np.ndarray, kind: str) -> tuple[str, b
     return f"hand.{kind}", export_mesh(model.mesh(theta), kind)
 
 
-class ExportPanel:
-    def __init__(
-        self,
-        gui: viser.GuiApi,
-        model: HandModel,
-        theta: Callable[[], np.ndarray],
-        notify: Callable[[viser.ClientHandle | None, str, str], None],
-    ):
-        self.model = model
-        self._theta = theta
-        self._notify = notify
-        gui.add_markdown("The current pose, as the browser's download:")
+class ExportPanel(Panel):
+    """Downloads of the current pose: the posed mesh and the pose file."""
+
+    title = "Export"
+    icon = viser.Icon.DOWNLOAD
+    help = (
+        "The current pose as your browser's download: the posed mesh (GLB for Blender or a "
+        "web page, OBJ) or the pose file (JSON, the body of POST /fk). **Try:** press "
+        "*Mesh (GLB)* and open it in any glTF viewer."
+    )
+
+    def __init__(self, ctx: ViewerContext):
+        super().__init__(ctx)
         self.buttons = {}
         for kind, label in (
             ("glb", "Mesh (GLB)"),
             ("obj", "Mesh (OBJ)"),
             ("json", "Pose (JSON)"),
         ):
-            button = gui.add_button(label, icon=viser.Icon.DOWNLOAD)
+            button = ctx.gui.add_button(label, icon=viser.Icon.DOWNLOAD)
             button.on_click(lambda event, kind=kind: self._send(event, kind))
             self.buttons[kind] = button
 
@@ -46,8 +47,8 @@ class ExportPanel:
         if event.client is None:
             return
         try:
-            name, data = export_bytes(self.model, self._theta(), kind)
+            name, data = export_bytes(self.ctx.model, self.ctx.store.theta, kind)
         except Exception as exc:  # an export that fails says so; the viewer stays up
-            self._notify(event.client, f"Export {kind} failed", str(exc))
+            self.ctx.notify(event.client, f"Export {kind} failed", str(exc))
             return
         event.client.send_file_download(name, data, save_immediately=True)

@@ -1,179 +1,30 @@
-"""The fitting panel: fit this frame, track while playing, distance colours, ground truth.
+"""The fitting panel: fit this frame, track while playing, and the fit against ground truth.
 
-Fits run in one worker thread, one at a time. "Fit this frame" while a fit runs is refused with
-a message (no pile of fits); tracking hands the worker the newest frame and drops the older
-waiting one. The result goes into the shared pose, so it moves the sliders for everyone and a
-person can inspect and correct it.
+Fits run in the fitting process, one at a time (:mod:`handviz.viewer.fitjobs`,
+:mod:`handviz.viewer.fitproc`). The result goes into the shared pose, so it moves the sliders
+for everyone and a person can inspect and correct it. The panel says which frame was fitted,
+compares that frame's ground truth with the fitted pose, and, while tracking, how far behind
+the playback the fits are and how many frames they skipped.
 """
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import threading
-from collections.abc import Callable
+import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import viser
 
-from handviz.model.parameters import clamp_theta
-from handviz.viewer.fitproc import pack_depth, read_message, write_message
-from handviz.viewer.state import LatestWorker
+from handviz.model.fingers import FINGERTIPS, JOINT_NAMES
+from handviz.viewer.context import Panel, ViewerContext
+from handviz.viewer.feeds import Feed, ViewFrame
+from handviz.viewer.fitjobs import FitJob, FitProcessLost, FitWorker, RunnerEvent, result_theta
+from handviz.viewer.session import reason
 
-SCALE_GRADIENT = "linear-gradient(90deg, rgb(40,170,80), rgb(240,200,40), rgb(220,40,40))"
-
-
-@dataclass(frozen=True)
-class FitJob:
-    """One fit to run: a frame's points (and segmented depth image) with an optional start."""
-
-    kind: str  # "fit" (one frame, on request) or "track" (every new frame while playing)
-    frame_index: int
-    points: np.ndarray
-    depth: Any
-    init: np.ndarray | None
-    #: track only: the viewer counts new tracks (tracking switched on, a new source)
-    track_id: int = 0
-
-
-class _TrackContinuity:
-    """Whether a track job continues the tracker or starts a new one.
-
-    A new one when tracking is switched on or a new source opens. Frames skipped while a fit
-    ran, a seek or a loop go on from the tracker's last pose: the tracker detects a lost hand
-    and recovers by global search by itself (a fresh tracker would always search globally).
-    """
-
-    def __init__(self):
-        self._last: tuple[int, int] | None = None  # (track_id, frame index) tracked last
-
-    def reset_for(self, job: FitJob) -> bool:
-        last, self._last = self._last, (job.track_id, job.frame_index)
-        return last is None or last[0] != job.track_id
-
-    def forget(self) -> None:
-        self._last = None
-
-
-class ThreadFitRunner:
-    """Runs fits with the injected backend in the calling (worker) thread."""
-
-    def __init__(self, fit_frame: Callable[..., Any], tracker_factory, model):
-        self._fit_frame = fit_frame
-        self._tracker_factory = tracker_factory
-        self._model = model
-        self._tracker = None
-        self._continuity = _TrackContinuity()
-
-    def __call__(self, job: FitJob) -> Any:
-        if job.kind == "track" and self._tracker_factory is not None:
-            if self._continuity.reset_for(job) or self._tracker is None:
-                self._tracker = self._tracker_factory(self._model)
-            return self._tracker.update(job.points, job.depth)
-        return self._fit_frame(job.points, self._model, depth=job.depth, init=job.init)
-
-    def close(self) -> None:
-        pass
-
-
-class ProcessFitRunner:
-    """Runs fits with handviz.fitting in a process of its own (``handviz.viewer.fitproc``).
-
-    A fit is seconds of numpy and Python; in a thread it would take the interpreter lock from
-    the viewer's event loop and slow every slider. The process keeps the tracker between frames
-    and is started again if it dies.
-    """
-
-    def __init__(self, model):
-        self._geometry = model.geometry.model_dump_json()
-        self._lock = threading.Lock()
-        self._proc: subprocess.Popen | None = None
-        self._continuity = _TrackContinuity()
-        self._closed = False
-
-    def start(self) -> None:
-        """Start the process now (its imports take a second or two)."""
-        with self._lock:
-            if self._closed:
-                raise RuntimeError("the viewer is stopping")
-            if self._proc is not None and self._proc.poll() is None:
-                return
-            self._proc = subprocess.Popen(
-                [sys.executable, "-c", "from handviz.viewer.fitproc import main; main()"],
-                stdin=subprocess.PIPE,
-                stdout=subprocess.PIPE,
-            )
-            self._continuity.forget()
-            write_message(self._proc.stdin, self._geometry)
-
-    def __call__(self, job: FitJob) -> Any:
-        self.start()
-        depth = pack_depth(job.depth)
-        reset = job.kind == "track" and self._continuity.reset_for(job)
-        proc = self._proc
-        try:
-            write_message(proc.stdin, (job.kind, job.points, depth, job.init, reset))
-            ok, payload = read_message(proc.stdout)
-        except (EOFError, OSError) as exc:
-            self.close(final=False)  # the next fit starts a new process
-            raise RuntimeError(f"the fitting process stopped ({exc})") from None
-        if not ok:
-            raise RuntimeError(payload)
-        return payload
-
-    def close(self, final: bool = True) -> None:
-        """Stop the process; ``final``: for good (the viewer stops), else a fit restarts it."""
-        with self._lock:
-            proc, self._proc = self._proc, None
-            self._closed = self._closed or final
-        if proc is None:
-            return
-        try:
-            write_message(proc.stdin, None)
-            proc.stdin.close()
-        except OSError:
-            pass
-        try:
-            proc.wait(timeout=2.0)
-        except subprocess.TimeoutExpired:
-            proc.terminate()  # a fit still running when the viewer stops
-            proc.wait(timeout=2.0)
-        proc.stdout.close()
-
-
-class FitWorker(LatestWorker):
-    """The fit panel's worker: tracking jobs replace a waiting one; a "fit" job is refused
-    ("busy") while anything runs or waits, and nothing replaces a waiting fit."""
-
-    def __init__(
-        self,
-        run: Callable[[FitJob], Any],
-        on_done: Callable[[FitJob, Any, float], None],
-        on_fail: Callable[[FitJob, BaseException], None],
-    ):
-        super().__init__(run, "handviz-fit", on_done, on_fail, stop_timeout=5.0)
-
-    def _admit(self, job: FitJob) -> bool:
-        waiting = self._waiting()
-        if waiting is not None and waiting.kind == "fit":
-            return False
-        return not (job.kind == "fit" and (self._running or waiting is not None))
-
-    def idle(self, timeout: float = 30.0) -> bool:
-        return super().idle(timeout)
-
-
-def result_theta(result: Any) -> np.ndarray:
-    """A fit result's pose as a 21-array inside the ranges (solvers may overshoot by 1e-12)."""
-    theta = result.theta
-    if isinstance(theta, dict):
-        from handviz.model.parameters import theta_from_mapping
-
-        theta = theta_from_mapping(theta)
-    clamped, _ = clamp_theta(np.asarray(theta, dtype=float))
-    return clamped
+_TIPS = [JOINT_NAMES.index(tip) for tip in FINGERTIPS]
 
 
 def status_text(job: FitJob, result: Any, wall_ms: float) -> str:
@@ -188,41 +39,268 @@ def status_text(job: FitJob, result: Any, wall_ms: float) -> str:
     )
 
 
-def legend_html(scale_mm: float) -> str:
-    return (
-        '<div style="font-size:0.8em;margin:0 0.5em">'
-        "distance of each point to the model surface"
-        f'<div style="height:10px;border-radius:3px;background:{SCALE_GRADIENT}"></div>'
-        '<div style="display:flex;justify-content:space-between">'
-        f"<span>0 mm</span><span>{scale_mm / 2:g} mm</span><span>≥ {scale_mm:g} mm</span>"
-        "</div></div>"
+@dataclass(frozen=True)
+class Fitted:
+    """The fit the pose shows: of which frame, with that frame's ground truth."""
+
+    frame_index: int
+    truth: np.ndarray | None
+    theta: np.ndarray
+
+
+class TrackingStats:
+    """While tracking: frames shown and fitted, and the rates of both over a few seconds."""
+
+    WINDOW_S = 3.0
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self.reset()
+
+    def reset(self) -> None:
+        with self._lock:
+            self.skipped = 0
+            self._shown: deque[float] = deque()
+            self._fitted: deque[float] = deque()
+            self._skips: deque[float] = deque()
+
+    def _add(self, times: deque[float]) -> None:
+        now = time.monotonic()
+        times.append(now)
+        while times and times[0] < now - self.WINDOW_S:
+            times.popleft()
+
+    def shown(self, outcome: str) -> None:
+        """A frame was shown and handed to the worker (``outcome`` of the submit)."""
+        with self._lock:
+            self._add(self._shown)
+            if outcome in ("replaced", "busy"):  # a waiting frame was dropped, or this one
+                self.skipped += 1
+                self._add(self._skips)
+
+    def fitted(self) -> None:
+        with self._lock:
+            self._add(self._fitted)
+
+    def rates(self) -> tuple[float, float, int]:
+        """(frames shown per second, fits per second, frames skipped) over the window."""
+        with self._lock:
+            now = time.monotonic()
+            recent = [t for t in self._skips if t >= now - self.WINDOW_S]
+            return len(self._shown) / self.WINDOW_S, len(self._fitted) / self.WINDOW_S, len(recent)
+
+
+class FitPanel(Panel):
+    """Buttons, status lines and the ground-truth comparison."""
+
+    title = "Fit"
+    icon = viser.Icon.TARGET
+    help = (
+        "Fits the model to the frame's hand points (a global search, about half a second), or "
+        "tracks every frame while playing. **Try:** press *Fit this frame*, then compare the "
+        "model with the blue wireframe ghost (the frame's ground truth)."
     )
 
-
-class FittingPanel:
-    """Buttons, status line, colouring and ground-truth controls."""
-
-    def __init__(self, gui: viser.GuiApi, available: bool, note: str | None):
-        if note:
-            self.note = gui.add_markdown(f"_{note}_")
-        self.fit = gui.add_button("Fit this frame", icon=viser.Icon.TARGET, disabled=not available)
+    def __init__(self, ctx: ViewerContext):
+        super().__init__(ctx)
+        gui = ctx.gui
+        self._track_id = 0  # a new track starts with tracking switched on or a new source
+        self._fitted: Fitted | None = None
+        self.stats = TrackingStats()
+        #: frames the playback was ahead of the last tracked frame when its fit came back
+        self.behind: int | None = None
+        self.fit = gui.add_button("Fit this frame", icon=viser.Icon.TARGET)
         self.from_current = gui.add_checkbox(
             "Start from the current pose",
             False,
             hint="Off: global search from nothing. On: refine the pose the sliders show",
         )
-        self.track = gui.add_checkbox(
-            "Track while playing", False, disabled=not available, hint="Fit every new frame"
-        )
-        self.status = gui.add_markdown("No fit yet." if available else "Fitting not available.")
-        with gui.add_folder("Points coloured by distance"):
-            self.colour = gui.add_checkbox("Colour by distance", True)
-            self.scale = gui.add_slider(
-                "Scale (mm)", min=2.0, max=50.0, step=1.0, initial_value=20.0
-            )
-            self.legend = gui.add_html(legend_html(self.scale.value))
-            self.distance_text = gui.add_markdown("")
+        self.track = gui.add_checkbox("Track while playing", False, hint="Fit every new frame")
+        self.status = gui.add_markdown("No fit yet.")
+        self.tracking = gui.add_markdown("")
         with gui.add_folder("Ground truth"):
             self.truth = gui.add_checkbox("Show ground truth (ghost)", True)
             self.truth_text = gui.add_markdown("_This source has no ground truth._")
-        self.scale.on_update(lambda e: setattr(self.legend, "content", legend_html(e.target.value)))
+
+        self.runner = ctx.backends.fit_runner(ctx.model, self._runner_event)
+        self.worker = FitWorker(self.runner, self._fit_done, self._fit_failed)
+        self.fit.on_click(lambda event: self.fit_current(event.client))
+        self.track.on_update(self._on_track_toggle)
+        self.truth.on_update(lambda e: self._show_truth())
+        ctx.session.on_frame(self._frame_shown)
+        ctx.session.on_feed(self._feed_changed)
+        ctx.store.subscribe(self._pose_changed)
+        # the fitting process starts (and warms up) when the first tab opens, not before:
+        # an idle server costs nothing
+        ctx.server.on_client_connect(lambda client: self._start_runner())
+
+    def close(self) -> None:
+        self.worker.stop()
+        self.runner.close()
+
+    def _start_runner(self) -> None:
+        try:
+            self.runner.start()
+        except RuntimeError:
+            pass  # the viewer is stopping
+
+    # -- fitting ----------------------------------------------------------------------------
+    def fit_current(self, client: viser.ClientHandle | None = None) -> str:
+        """Fit the frame on screen in the worker: "started", "busy", "no frame" or "no points".
+
+        A recording that plays pauses on that frame: the fit is seen against its own points.
+        """
+        session = self.ctx.session
+        frame = session.current
+        if frame is None:
+            self.ctx.notify(client, "Nothing to fit", "Open a recording or a source first.")
+            return "no frame"
+        if frame.no_hand:
+            self.status.content = f"Frame {frame.index}: {frame.note}."
+            return "no points"
+        if self.worker.busy:
+            self.status.content = "A fit is already running; wait for it to finish."
+            return "busy"
+        if self.ctx.player.playing:
+            session.pause_at(frame)
+        init = self.ctx.store.theta if self.from_current.value else None
+        job = self._job("fit", frame, init)
+        outcome = self.worker.submit(job)
+        if outcome == "busy":
+            self.status.content = "A fit is already running; wait for it to finish."
+        else:
+            self.status.content = f"Fitting frame {frame.index} ({len(job.points):,} points)…"
+        return outcome
+
+    def _job(self, kind: str, frame: ViewFrame, init: np.ndarray | None) -> FitJob:
+        points, depth = frame.fit_input()
+        return FitJob(kind, frame.index, points, depth, init, self._track_id, frame.theta_truth)
+
+    def _on_track_toggle(self, event: viser.GuiEvent) -> None:
+        self._track_id += 1
+        self.stats.reset()
+        self.tracking.content = ""
+        frame = self.ctx.session.current
+        if event.target.value and frame is not None and not self.ctx.player.playing:
+            self.worker.submit(self._job("track", frame, None))
+
+    def _feed_changed(self, feed: Feed | None, message: str) -> None:
+        self._track_id += 1
+        self.stats.reset()
+
+    def _frame_shown(self, frame: ViewFrame) -> None:
+        self._show_truth()
+        if self.track.value and not frame.no_hand:
+            self.stats.shown(self.worker.submit(self._job("track", frame, None)))
+
+    def _fit_done(self, job: FitJob, result: Any, wall_ms: float) -> None:
+        theta = result_theta(result)
+        self._fitted = Fitted(job.frame_index, job.truth, theta)
+        self.ctx.store.set(theta, "fit")
+        self.status.content = status_text(job, result, wall_ms)
+        if job.kind == "track":
+            self.stats.fitted()
+            self.tracking.content = self._tracking_text(job)
+        self._truth_text()
+
+    def _tracking_text(self, job: FitJob) -> str:
+        session = self.ctx.session
+        frame, feed = session.current, session.feed
+        behind = 0 if frame is None else frame.index - job.frame_index
+        if behind < 0 and feed is not None and not feed.live:
+            behind += feed.n_frames  # the recording looped since
+        self.behind = behind
+        shown, fits, skipped = self.stats.rates()
+        lag = f"**{behind} frame{'s' if behind != 1 else ''} behind** the playback"
+        text = f"Tracking: fitted frame {job.frame_index}, {lag}"
+        if frame is not None:
+            text += f" (frame {frame.index} on screen)"
+        if skipped:
+            return text + (
+                f". **Fitting cannot keep up** with the playback: {self.stats.skipped} frames "
+                f"skipped so far ({fits:.0f} fits/s for {shown:.0f} frames/s)."
+            )
+        return text + f". Fitting keeps up ({fits:.0f} fits/s)."
+
+    def _fit_failed(self, job: FitJob, exc: BaseException) -> None:
+        if isinstance(exc, FitProcessLost) and exc.reported:
+            return  # the runner's "stopped" event told every tab
+        self.status.content = f"Fit of frame {job.frame_index} failed: {reason(exc)}"
+        if job.kind == "fit" or isinstance(exc, FitProcessLost):
+            self.ctx.notify(None, f"Fit of frame {job.frame_index} failed", reason(exc))
+
+    def _runner_event(self, event: RunnerEvent) -> None:
+        if event.kind == "ready":
+            if self.status.content.endswith("starting…"):
+                self.status.content += " **A new fitting process is ready.**"
+            return
+        self._track_id += 1  # the new process has no tracker: tracking starts again
+        if "before it was ready" in event.detail:
+            title, body = (
+                "Fitting not available",
+                (
+                    f"The fitting process stopped ({event.detail}); see the server's output. "
+                    "The next fit tries again."
+                ),
+            )
+            self.status.content = f"_{body}_"
+        elif event.lost is not None:
+            n = event.lost.frame_index
+            title = f"Fit of frame {n} lost"
+            body = (
+                f"The fitting process stopped ({event.detail}) during the fit of frame {n}: "
+                "that fit is lost. A new process is starting; it is ready in a few seconds."
+            )
+            self.status.content = f"Fit of frame {n} **lost**: the fitting process stopped. " + (
+                "A new one is starting…"
+            )
+        else:
+            title = "The fitting process stopped"
+            body = (
+                f"It stopped ({event.detail}) between fits. A new process is starting; it is "
+                "ready in a few seconds."
+            )
+            last = self._fitted
+            shown = f" The pose shown is the fit of frame {last.frame_index}." if last else ""
+            self.status.content = (
+                f"The fitting process stopped ({event.detail}).{shown} A new one is starting…"
+            )
+        self.ctx.notify(None, title, body)
+
+    # -- ground truth -----------------------------------------------------------------------
+    def _pose_changed(self, theta: np.ndarray, source: str) -> None:
+        if source != "fit":
+            self._fitted = None  # a pose edited by hand is no fit of any frame
+        if self.ctx.session.current is not None:
+            self._truth_text()
+
+    def _show_truth(self) -> None:
+        frame = self.ctx.session.current
+        truth = None if frame is None else frame.theta_truth
+        show = truth is not None and self.truth.value
+        self.ctx.scene.show_ghost(truth if show else None)
+        self._truth_text()
+
+    def _truth_text(self) -> None:
+        """The pose against ground truth: a fit's against the fitted frame's, a pose set by
+        hand against the frame on screen's."""
+        fitted, frame = self._fitted, self.ctx.session.current
+        if fitted is not None:
+            index, truth, what = fitted.frame_index, fitted.truth, "Fitted pose"
+        elif frame is not None:
+            index, truth, what = frame.index, frame.theta_truth, "Pose"
+        else:
+            return
+        if truth is None:
+            self.truth_text.content = f"_Frame {index} has no ground truth._"
+            return
+        model = self.ctx.model
+        err = np.linalg.norm(
+            model.forward(truth, clamp=True).joint_array
+            - model.forward(self.ctx.store.theta).joint_array,
+            axis=1,
+        )
+        self.truth_text.content = (
+            f"{what} vs ground truth of frame {index}: mean joint error "
+            f"**{err.mean():.1f} mm**, fingertips {err[_TIPS].mean():.1f} mm"
+        )

@@ -2,19 +2,22 @@
 
 Every tab sees the same sliders (they are server-level GUI elements) and the same pose (the
 :class:`PoseStore`). A slider writes into the store; a change from anywhere else (a fit, a
-preset, a file) is written back into the sliders, which then see no change and stop.
+preset, a file) is written back into the sliders, which then see no change and stop. The groups
+start closed; clicking a part of the hand in the 3D view opens its finger's (the palm: the
+wrist's).
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Mapping
+import threading
+from collections.abc import Mapping
 
 import numpy as np
 import viser
 
+from handviz.model.fingers import finger_of
 from handviz.model.parameters import (
-    COUPLED_FINGERS,
     INDEX,
     PARAMETERS,
     ParameterError,
@@ -23,7 +26,8 @@ from handviz.model.parameters import (
     theta_to_mapping,
 )
 from handviz.model.presets import PRESETS, preset_theta
-from handviz.viewer.state import PoseStore
+from handviz.viewer.context import Panel, ViewerContext
+from handviz.viewer.scene import segment_title
 
 #: Working range of the wrist position sliders (mm); the number boxes take any value.
 POSITION_RANGES = {"x": (-500.0, 500.0), "y": (-500.0, 500.0), "z": (-1500.0, 500.0)}
@@ -73,22 +77,39 @@ def parse_pose_document(data: bytes | str | Mapping | list) -> np.ndarray:
     return theta
 
 
-class PosePanel:
-    """The sliders and tools of the pose tab."""
+#: the parameter groups a click on a segment opens: its finger's, or the wrist's for the palm
+WRIST_GROUPS = ("wrist position", "wrist rotation")
 
-    def __init__(
-        self,
-        gui: viser.GuiApi,
-        store: PoseStore,
-        home: np.ndarray,
-        notify: Callable[[viser.ClientHandle | None, str, str], None],
-    ):
-        self.store = store
-        self.home = np.asarray(home, dtype=float)
-        self._notify = notify
+
+def groups_of(segment: str) -> tuple[str, ...]:
+    """The slider groups that move ``segment``: its finger, or (the palm) the wrist."""
+    finger = finger_of(segment)
+    return WRIST_GROUPS if finger is None else (finger.title,)
+
+
+class PosePanel(Panel):
+    """The 21 sliders in the seed's groups, presets, pose files and the /fk body."""
+
+    title = "Pose"
+    icon = viser.Icon.HAND_STOP
+    help = (
+        "The 21 pose parameters of the hand, in the seed's groups (degrees and mm); every tab "
+        "sees the same pose. **Try:** click a finger in the 3D view to open its sliders here, "
+        "or press *fist*."
+    )
+
+    def __init__(self, ctx: ViewerContext):
+        super().__init__(ctx)
+        self.store = ctx.store
+        self._lock = threading.RLock()  # the sliders are rebuilt when a folder is opened
         self.sliders: dict[str, viser.GuiSliderHandle] = {}
         self.dip_boxes: dict[str, viser.GuiNumberHandle] = {}
-        theta = store.theta
+        self.folders: dict[str, viser.GuiFolderHandle] = {}
+        self._holders: dict[str, viser.GuiFolderHandle] = {}
+        self._params: dict[str, list] = {}
+        for p in PARAMETERS:
+            self._params.setdefault(p.group, []).append(p)
+        gui = ctx.gui
 
         with gui.add_folder("Pose tools", expand_by_default=True):
             self.presets = gui.add_button_group("Preset", options=list(PRESETS))
@@ -96,7 +117,7 @@ class PosePanel:
             self.reset = gui.add_button(
                 "Reset", hint="Rest pose (fingers straight) at the starting wrist placement"
             )
-            self.reset.on_click(lambda event: self.store.set(self.home, "reset"))
+            self.reset.on_click(lambda event: self.store.set(ctx.session.home, "reset"))
             self.save = gui.add_button("Save pose (JSON)", hint="Download the pose file")
             self.save.on_click(self._on_save)
             self.load = gui.add_upload_button(
@@ -104,35 +125,15 @@ class PosePanel:
             )
             self.load.on_upload(self._on_load)
 
-        groups: dict[str, list] = {}
-        for p in PARAMETERS:
-            groups.setdefault(p.group, []).append(p)
-        for group, params in groups.items():
-            with gui.add_folder(GROUP_TITLES[group], expand_by_default=True):
-                for p in params:
-                    self.sliders[p.name] = self._add_slider(gui, p, theta[INDEX[p.name]])
-                if group == "wrist position":
-                    self.position_box = gui.add_vector3(
-                        "x y z (any)",
-                        tuple(float(v) for v in theta[:3]),
-                        step=POSITION_STEP,
-                        hint="Wrist position in mm, any value (the sliders cover a working range)",
-                    )
-                    self.position_box.on_update(self._on_position_box)
-                finger = p.name[-1]
-                if finger in COUPLED_FINGERS:
-                    pip = theta[INDEX[f"pip_{finger}"]]
-                    self.dip_boxes[finger] = gui.add_number(
-                        f"dip_{finger} = 2/3 pip",
-                        float(dip_from_pip(pip)),
-                        disabled=True,
-                        hint="Derived: the DIP follows 2/3 of the PIP (not a parameter)",
-                    )
+        for group in self._params:
+            # a folder opens only when made: each sits in a frameless one, to be made again
+            self._holders[group] = gui.add_folder(None)
+            self._build_group(group, expanded=False)
 
         with gui.add_folder("Pose as POST /fk body", expand_by_default=False):
             self.body = gui.add_text(
                 "JSON",
-                pose_text(theta),
+                pose_text(self.store.theta),
                 multiline=True,
                 hint="Copy this as the body of POST /fk; paste a body here to apply it",
             )
@@ -140,9 +141,38 @@ class PosePanel:
             # typing goes through half-written JSON: its problems are a line here, not notices
             self.body_status = gui.add_markdown("")
 
-        store.subscribe(self._on_pose)
+        ctx.store.subscribe(self._on_pose)
+        ctx.scene.hand.on_click(self._on_segment_click)
 
     # -- building -------------------------------------------------------------------------
+    def _build_group(self, group: str, expanded: bool) -> None:
+        gui = self.ctx.gui
+        theta = self.store.theta
+        with (
+            self._holders[group],
+            gui.add_folder(GROUP_TITLES[group], expand_by_default=expanded) as folder,
+        ):
+            self.folders[group] = folder
+            for p in self._params[group]:
+                self.sliders[p.name] = self._add_slider(gui, p, theta[INDEX[p.name]])
+            if group == "wrist position":
+                self.position_box = gui.add_vector3(
+                    "x y z (any)",
+                    tuple(float(v) for v in theta[:3]),
+                    step=POSITION_STEP,
+                    hint="Wrist position in mm, any value (the sliders cover a working range)",
+                )
+                self.position_box.on_update(self._on_position_box)
+            finger = finger_of(self._params[group][0].name)
+            if finger is not None and finger.coupled:
+                pip = theta[INDEX[finger.flexion]]
+                self.dip_boxes[finger.letter] = gui.add_number(
+                    f"dip_{finger.letter} = 2/3 pip",
+                    float(dip_from_pip(pip)),
+                    disabled=True,
+                    hint="Derived: the DIP follows 2/3 of the PIP (not a parameter)",
+                )
+
     def _add_slider(self, gui: viser.GuiApi, p, value: float) -> viser.GuiSliderHandle:
         if p.unit == "mm":
             lo, hi = POSITION_RANGES[p.name]
@@ -167,17 +197,36 @@ class PosePanel:
         slider.on_update(on_update)
         return slider
 
+    def open_group(self, group: str) -> None:
+        """Open (expand) a group's folder in every tab: viser opens a folder only when it is
+        made, so it is made again, open, with the current values."""
+        with self._lock:
+            self.folders[group].remove()
+            self._build_group(group, expanded=True)
+
+    def _on_segment_click(self, segment: str, event: viser.SceneNodePointerEvent) -> None:
+        groups = groups_of(segment)
+        for group in groups:
+            self.open_group(group)
+        names = " and ".join(GROUP_TITLES[g] for g in groups)
+        event.client.add_notification(
+            f"{segment_title(segment)}: {names}",
+            "Its sliders are open in the Pose tab.",
+            auto_close_seconds=3.0,
+        )
+
     # -- store -> widgets -----------------------------------------------------------------
     def _on_pose(self, theta: np.ndarray, source: str) -> None:
-        for name, slider in self.sliders.items():
-            v = float(theta[INDEX[name]])
-            if name in POSITION_RANGES and not (slider.min <= v <= slider.max):
-                slider.min, slider.max = min(slider.min, v), max(slider.max, v)
-            slider.value = v
-        self.position_box.value = tuple(float(v) for v in theta[:3])
-        for finger, box in self.dip_boxes.items():
-            box.value = round(float(dip_from_pip(theta[INDEX[f"pip_{finger}"]])), 3)
-        self.body.value = pose_text(theta)
+        with self._lock:
+            for name, slider in self.sliders.items():
+                v = float(theta[INDEX[name]])
+                if name in POSITION_RANGES and not (slider.min <= v <= slider.max):
+                    slider.min, slider.max = min(slider.min, v), max(slider.max, v)
+                slider.value = v
+            self.position_box.value = tuple(float(v) for v in theta[:3])
+            for letter, box in self.dip_boxes.items():
+                box.value = round(float(dip_from_pip(theta[INDEX[f"pip_{letter}"]])), 3)
+            self.body.value = pose_text(theta)
 
     # -- widgets -> store -----------------------------------------------------------------
     def _on_position_box(self, event: viser.GuiEvent) -> None:
@@ -187,7 +236,7 @@ class PosePanel:
         try:
             self.store.set_values({"x": x, "y": y, "z": z}, "position box")
         except ParameterError as exc:
-            self._notify(event.client, "Position not applied", str(exc))
+            self.ctx.notify(event.client, "Position not applied", str(exc))
 
     def _on_preset(self, event: viser.GuiEvent) -> None:
         self.store.set(preset_theta(event.target.value, self.store.theta), "preset")
@@ -203,7 +252,7 @@ class PosePanel:
         try:
             theta = parse_pose_document(upload.content)
         except ValueError as exc:
-            self._notify(event.client, f"Pose file {upload.name!r} not loaded", str(exc))
+            self.ctx.notify(event.client, f"Pose file {upload.name!r} not loaded", str(exc))
             return
         self.store.set(theta, "file")
 

@@ -10,6 +10,7 @@ with ``server.flush()`` (otherwise viser waits for its 1/60 s window).
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 
 import numpy as np
 import trimesh
@@ -17,9 +18,9 @@ import viser
 from scipy.spatial.transform import Rotation
 
 from handviz.model import HandModel
-from handviz.model.geometry import FINGER_JOINTS, JOINT_NAMES, SEGMENT_NAMES
+from handviz.model.fingers import FINGER, JOINT_NAMES, JOINT_SEGMENT, SEGMENT_NAMES
 from handviz.model.mesh import part_colour
-from handviz.model.parameters import FINGERS, N_PARAMETERS
+from handviz.model.parameters import N_PARAMETERS
 
 GHOST_COLOUR = (70, 90, 140)
 #: Rotation from the camera frame (x right, y down, z forward) to the world frame: 180 deg about x.
@@ -32,34 +33,74 @@ def wxyz_from_matrices(rot: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.roll(xyzw, 1, axis=-1))
 
 
-def joint_segments() -> list[str]:
-    """For each joint, the segment whose frame it turns with (its local joint frame).
+def segment_title(segment: str) -> str:
+    """A segment's name in words: "palm", "index middle phalanx"."""
+    if segment == "palm":
+        return "palm"
+    letter, part = segment.split("_")
+    return f"{FINGER[letter].title} {part} phalanx"
 
-    The MCP turns the proximal phalanx, the PIP the middle one, the DIP and the tip belong to
-    the distal one; the wrist is the palm's frame.
+
+_JOINT_SEGMENT_INDEX = np.array([SEGMENT_NAMES.index(JOINT_SEGMENT[j]) for j in JOINT_NAMES])
+
+#: from what is looked at towards the camera: in front of, right of and above it
+VIEW_DIRECTION = np.array([0.45, 0.3, 0.84]) / np.linalg.norm([0.45, 0.3, 0.84])
+#: the viewer's control panel covers about this much of a tab's width, on the right
+PANEL_WIDTH_PX = 400.0
+#: the tab size assumed for the initial camera of new tabs (a laptop's browser window)
+ASSUMED_TAB = (1200, 800)
+
+
+def framing(
+    points: np.ndarray,
+    fov: float,
+    aspect: float,
+    covered: float = 0.0,
+    fill: float = 0.8,
+    direction: np.ndarray = VIEW_DIRECTION,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(position, look_at) of a camera that sees ``points`` from ``direction`` filling
+    ``fill`` of the view, in the part the control panel leaves free.
+
+    ``fov`` is the vertical field of view (radians), ``aspect`` width / height, ``covered``
+    the fraction of the width the panel covers on the right. Exact for a pinhole camera: each
+    point's distance from the camera's axis over its depth stays inside the free part.
     """
-    out = {"wrist": "palm"}
-    for f in FINGERS:
-        names = FINGER_JOINTS[f]
-        segs = ("proximal", "distal") if f == "T" else ("proximal", "middle", "distal")
-        for k, joint in enumerate(names):
-            out[f"{f}_{joint}"] = f"{f}_{segs[min(k, len(segs) - 1)]}"
-    return [out[j] for j in JOINT_NAMES]
-
-
-_JOINT_SEGMENT_INDEX = np.array([SEGMENT_NAMES.index(s) for s in joint_segments()])
-
-
-def camera_view_of(points: np.ndarray, margin: float = 1.25) -> tuple[np.ndarray, np.ndarray]:
-    """(position, look_at) of a camera in front of, right of and above ``points`` seeing all."""
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    centre = (lo + hi) / 2
-    radius = max(float(np.linalg.norm(hi - lo)) / 2, 60.0)
-    direction = np.array([0.45, 0.3, 0.84])
-    direction /= np.linalg.norm(direction)
-    # a 75 degree field of view sees a sphere of this radius from radius / sin(37.5 deg)
-    return centre + direction * radius * margin / np.sin(np.deg2rad(37.5)), centre
+    centre = (pts.min(axis=0) + pts.max(axis=0)) / 2
+    forward = -np.asarray(direction, dtype=float) / np.linalg.norm(direction)
+    right = np.cross(forward, (0.0, 1.0, 0.0))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    ty = np.tan(fov / 2)
+    tx = ty * aspect
+    half_width = fill * (1.0 - covered)  # of the free part, in normalised device units
+    q = pts - centre
+    depth = q @ forward
+    need = np.maximum(np.abs(q @ right) / (half_width * tx), np.abs(q @ up) / (fill * ty)) - depth
+    distance = max(float(need.max()), float((-depth).max()) + 30.0, 60.0)
+    # the free part's middle is ``covered`` left of the view's: look a little right of centre
+    look_at = centre + right * covered * distance * tx
+    return look_at - forward * distance, look_at
+
+
+def assumed_framing(points: np.ndarray, fill: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`framing` for a tab of the assumed size (75 degrees, viser's field of view)."""
+    width, height = ASSUMED_TAB
+    return framing(points, np.deg2rad(75.0), width / height, PANEL_WIDTH_PX / width, fill)
+
+
+def frame_client(client: viser.ClientHandle, points: np.ndarray, fill: float = 0.8) -> None:
+    """Move a tab's camera to see ``points`` large, in the part its panel leaves free."""
+    camera = client.camera
+    width = max(int(camera.image_width), 1)
+    covered = min(PANEL_WIDTH_PX / width, 0.5)
+    position, look_at = framing(points, camera.fov, camera.aspect, covered, fill)
+    with client.atomic():
+        camera.up_direction = (0.0, 1.0, 0.0)
+        camera.position = position
+        camera.look_at = look_at
+    client.flush()
 
 
 class HandDrawing:
@@ -114,6 +155,16 @@ class HandDrawing:
             )
             self._groups.append((handle, segs, rest))
 
+    def on_click(self, callback: Callable[[str, viser.SceneNodePointerEvent], None]) -> None:
+        """``callback(segment name, event)`` when a tab clicks a part of this hand."""
+        for handle, segs, _ in self._groups:
+
+            def clicked(event: viser.SceneNodePointerEvent, segs: np.ndarray = segs) -> None:
+                if event.instance_index is not None:
+                    callback(SEGMENT_NAMES[segs[event.instance_index]], event)
+
+            handle.on_click(clicked)
+
     def placements(self, frames: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """(wxyz, position) of every instance, per node, for segment frames (15, 4, 4)."""
         out = []
@@ -167,6 +218,8 @@ class SceneDrawing:
 
     #: where "points beside the model" puts them: to the left, away from the panel
     CLOUD_APART_OFFSET = np.array([-220.0, 0.0, 0.0])
+    #: how far from the hand's joints its surface reaches (the thickest radius), for framing
+    HAND_MARGIN_MM = 12.0
 
     def __init__(self, server: viser.ViserServer, model: HandModel):
         self.server = server
@@ -201,7 +254,9 @@ class SceneDrawing:
         )
         self._cloud_count = 0
         self.cloud_apart = False
+        self.points_hidden = False
         self.sensor = None
+        self.sensor_visible = True
         self.joint_axes = scene.add_batched_axes(
             "/joint_frames",
             batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(JOINT_NAMES), 1)),
@@ -217,20 +272,42 @@ class SceneDrawing:
         self.labels_visible = False
         self.frames = model.forward(np.zeros(N_PARAMETERS)).frame_array
         self.joints = model.forward(np.zeros(N_PARAMETERS)).joint_array
-        self.set_camera_home(np.zeros(3))
-
-    # -- camera and sensor ----------------------------------------------------------------
-    def set_camera_home(self, wrist: np.ndarray) -> None:
-        """Initial camera for new tabs: in front of, right of and above the hand at ``wrist``;
-        the grid a little below it."""
-        wrist = np.asarray(wrist, dtype=float)
-        target = wrist + np.array([0.0, 90.0, 0.0])
+        self._cloud_drawn = np.zeros((0, 3))  # where the points are drawn (offset included)
         cam = self.server.initial_camera
         cam.near = 5.0
         cam.far = 20000.0
-        cam.position = tuple(target + np.array([160.0, 90.0, 280.0]))
-        cam.look_at = tuple(target)
+        self.set_camera_home()
+
+    # -- camera and sensor ----------------------------------------------------------------
+    def hand_extent(self, with_points: bool = True) -> np.ndarray:
+        """Points that bound the posed hand (its joints, grown by its radius) and, with
+        ``with_points``, the depth points as drawn (beside it or over it)."""
+        with self.lock:
+            joints, drawn = self.joints.copy(), self._cloud_drawn
+        m = self.HAND_MARGIN_MM
+        corners = np.concatenate([joints.min(axis=0) - m, joints.max(axis=0) + m]).reshape(2, 3)
+        if with_points and len(drawn) and self.cloud.visible:
+            lo, hi = np.percentile(drawn, [1, 99], axis=0)  # a stray point does not shrink it
+            corners = np.concatenate([corners, lo[None], hi[None]])
+        return corners
+
+    def set_camera_home(self) -> None:
+        """Initial camera for new tabs (and "reset view"): the hand and its points large; the
+        grid a little below the hand."""
+        position, look_at = assumed_framing(self.hand_extent())
+        cam = self.server.initial_camera
+        cam.position = tuple(position)
+        cam.look_at = tuple(look_at)
+        with self.lock:
+            wrist = self.joints[0]
         self.grid.position = tuple(wrist + np.array([0.0, -150.0, 0.0]))
+
+    def set_sensor_visible(self, visible: bool) -> None:
+        with self.lock:
+            self.sensor_visible = visible
+            if self.sensor is not None:
+                self.sensor.visible = visible
+                self.server.flush()
 
     def show_sensor(self, width: int, height: int, fy: float) -> None:
         """The sensor's frustum at the world origin (the camera centre), looking along -z."""
@@ -245,6 +322,7 @@ class SceneDrawing:
                 color=(60, 60, 60),
                 wxyz=CAMERA_TO_WORLD_WXYZ,
                 position=(0.0, 0.0, 0.0),
+                visible=self.sensor_visible,
             )
             self.server.scene.add_label("/sensor/label", "sensor", font_screen_scale=0.7)
 
@@ -305,14 +383,13 @@ class SceneDrawing:
         cols = depth_colours(pts) if colours is None else np.asarray(colours, np.uint8)
         with self.lock:
             with self.server.atomic():
-                if len(pts) == 0:
-                    self.cloud.visible = False
-                else:
+                if len(pts):
                     # points and colours together: a changed count must change both at once
                     self.cloud.points = pts
                     self.cloud.colors = cols
-                    self.cloud.visible = True
+                self.cloud.visible = len(pts) > 0 and not self.points_hidden
                 self._cloud_count = len(pts)
+                self._cloud_drawn = pts + self._cloud_offset()
             self.server.flush()
 
     def recolour_points(self, colours: np.ndarray) -> None:
@@ -322,10 +399,21 @@ class SceneDrawing:
             self.cloud.colors = np.asarray(colours, np.uint8)
             self.server.flush()
 
+    def _cloud_offset(self) -> np.ndarray:
+        return self.CLOUD_APART_OFFSET if self.cloud_apart else np.zeros(3)
+
     def set_cloud_apart(self, apart: bool) -> None:
         with self.lock:
+            moved = self._cloud_offset()
             self.cloud_apart = apart
-            self.cloud.position = tuple(self.CLOUD_APART_OFFSET if apart else np.zeros(3))
+            self.cloud.position = tuple(self._cloud_offset())
+            self._cloud_drawn = self._cloud_drawn - moved + self._cloud_offset()
+            self.server.flush()
+
+    def set_points_hidden(self, hidden: bool) -> None:
+        with self.lock:
+            self.points_hidden = hidden
+            self.cloud.visible = self._cloud_count > 0 and not hidden
             self.server.flush()
 
     def set_point_size(self, size: float) -> None:

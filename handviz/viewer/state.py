@@ -1,7 +1,8 @@
 """The one pose every tab sees, and a latest-wins background runner.
 
 Browser callbacks run on viser's thread pool and can overlap, so the pose lives behind a lock.
-Listeners run in the thread that changed the pose, outside the lock, in registration order.
+Listeners run in the thread that changed the pose, outside that lock, in registration order,
+one change at a time.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ class PoseStore:
 
     def __init__(self, theta: Mapping[str, float] | Sequence[float] | np.ndarray | None = None):
         self._lock = threading.RLock()
+        self._notify_lock = threading.RLock()  # a listener may change the pose again
         self._theta = np.zeros(len(PARAMETER_NAMES))
         self._version = 0
         self._listeners: list[Listener] = []
@@ -64,25 +66,36 @@ class PoseStore:
                 return False
             self._theta = arr
             self._version += 1
-        self._notify(arr, source)
+        self._notify(source)
         return True
 
     def set_values(self, values: Mapping[str, float], source: str = "api") -> bool:
-        """Change some parameters, keep the others."""
+        """Change some parameters, keep the others (at once: writers of other parameters in
+        other threads never undo the change)."""
         with self._lock:
             arr = self._theta.copy()
             for name, v in values.items():
                 if name not in INDEX:
                     raise KeyError(f"unknown parameter {name!r}")
                 arr[INDEX[name]] = float(v)
-        return self.set(arr, source)
+            arr, _ = prepare_theta(arr)
+            if np.array_equal(arr, self._theta):
+                return False
+            self._theta = arr
+            self._version += 1
+        self._notify(source)
+        return True
 
-    def _notify(self, theta: np.ndarray, source: str) -> None:
-        for listener in self._listeners:
-            try:
-                listener(theta.copy(), source)
-            except Exception:  # one broken view must not stop the others
-                traceback.print_exc()
+    def _notify(self, source: str) -> None:
+        # one change told at a time, and with the pose as it is now: when two threads change
+        # it at once, the last listeners hear of is the last change
+        with self._notify_lock:
+            theta = self.theta
+            for listener in self._listeners:
+                try:
+                    listener(theta.copy(), source)
+                except Exception:  # one broken view must not stop the others
+                    traceback.print_exc()
 
 
 class LatestWorker:

@@ -114,6 +114,14 @@ def sliders(page) -> dict[str, tuple[float, float, float]]:
     return {k: tuple(v) for k, v in page.evaluate(_SLIDERS).items()}
 
 
+def open_folder(page, title: str, inside: str) -> None:
+    """Open the GUI folder titled ``title`` (by its header, as a person does) unless the
+    element labelled ``inside`` it shows already."""
+    if not page.locator(f'[id="{label_for(page, inside)}"]').is_visible():
+        page.get_by_text(title, exact=True).click()
+        page.locator(f'[id="{label_for(page, inside)}"]').wait_for(state="visible")
+
+
 def slider_number_box(page, label: str):
     """The number box beside a slider (in the same row)."""
     row = page.locator(f'[id="{label_for(page, label)}"]').locator("xpath=../..")

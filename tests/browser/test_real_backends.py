@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from handviz.viewer.app import ViewerApp, demo_recordings
-from handviz.viewer.backends import discover
+from handviz.viewer.app import ViewerApp
+from handviz.viewer.feeds import demo_recordings
 from tests.browser.conftest import open_viewer, wait_until
 from tests.conftest import free_port
 
@@ -18,18 +18,15 @@ SHOTS = os.environ.get("HANDVIZ_SCREENSHOTS")
 
 @pytest.fixture(scope="module")
 def viewer():
-    backends = discover()
-    if not (backends.has_depth and backends.has_fitting and backends.segment_hand):
-        missing = "; ".join(backends.missing.values()) or "handviz.depth.segmentation"
-        pytest.skip(f"needs depth input with segmentation and the fitting backend: {missing}")
     demos = demo_recordings()
     if not demos:
         pytest.skip("no demo recording in demo_data/")
-    app = ViewerApp(backends=backends, host="127.0.0.1", port=free_port())
-    assert app.open_recording(demos[0])
+    app = ViewerApp(host="127.0.0.1", port=free_port())
+    assert app.session.open_recording(demos[0])
     app.player.pause()
     app.player.seek(30)
-    assert wait_until(lambda: app.current is not None and app.current.index == 30, 30)
+    session = app.session
+    assert wait_until(lambda: session.current is not None and session.current.index == 30, 30)
     yield app
     app.stop()
 
@@ -63,6 +60,6 @@ def test_playback_plays_and_pauses(browser_context, viewer):
     assert wait_until(lambda: viewer.player.frames_shown > start + 10, 20)
     page.get_by_role("button", name="Pause").click()
     assert wait_until(lambda: not viewer.player.playing)
-    shown = viewer.current.index
+    shown = viewer.session.current.index
     page.get_by_text(re.compile(rf"frame {shown} / \d+ · .* · paused")).wait_for()
     page.close()

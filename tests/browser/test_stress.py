@@ -7,8 +7,10 @@ import pytest
 
 from handviz import HandModel
 from handviz.viewer.app import ViewerApp
+from handviz.viewer.fitting import FitPanel
 from tests.browser.conftest import (
     label_for,
+    open_folder,
     open_viewer,
     slider_number_box,
     slider_thumb,
@@ -45,10 +47,10 @@ def viewer(model, rec, fitter, tmp_path_factory):
         port=free_port(),
         demo_dir=tmp_path_factory.mktemp("no-demo"),
     )
-    app.open_recording("demo.npz")
+    app.session.open_recording("demo.npz")
     app.player.pause()
     app.player.seek(2)
-    assert wait_until(lambda: app.current is not None and app.current.index == 2)
+    assert wait_until(lambda: app.session.current is not None and app.session.current.index == 2)
     yield app
     app.stop()
 
@@ -70,6 +72,7 @@ def test_ten_clients_see_one_pose_and_leave_the_server_serving(browser_context, 
         assert probe.wait(lambda p: p.value("mcp_x_R") == 21.0)
     assert wait_until(lambda: sliders(page)["mcp_x_R"][2] == 21.0)
     # and the tab moves one for everyone
+    open_folder(page, "Thumb (T)", "dip_T")
     box = slider_number_box(page, "dip_T")
     box.fill("12")
     box.press("Enter")
@@ -94,9 +97,9 @@ def test_tab_closed_during_a_fit(browser_context, viewer, fitter, rec):
     page.close()  # the tab goes away while the fit runs
     assert wait_until(lambda: len(viewer.server.get_clients()) == 0)
     fitter.gate.set()
-    assert viewer.fit_worker.idle(10)
+    assert viewer.panel(FitPanel).worker.idle(10)
     np.testing.assert_allclose(viewer.store.theta, rec.theta[2])
-    assert "Fitted frame 2" in viewer.fitting.status.content
+    assert "Fitted frame 2" in viewer.panel(FitPanel).status.content
     # a client that connects now sees the fitted pose
     probe = Probe(viewer.url)
     assert probe.wait(lambda p: abs(p.value("pip_I") - rec.theta[2, 11]) < 1e-9)
@@ -108,6 +111,7 @@ def test_slider_dragged_continuously(browser_context, viewer, fitter):
     changes = []
     viewer.store.subscribe(lambda theta, source: changes.append(source))
     calls = len(fitter.calls)
+    open_folder(page, "Middle (M)", "pip_M")
     thumb = slider_thumb(page, "pip_M")
     root = page.locator(f'[id="{label_for(page, "pip_M")}"]')
     root.scroll_into_view_if_needed()

@@ -21,10 +21,11 @@ from handviz import HandModel
 from handviz.model.parameters import INDEX, PARAMETERS
 from handviz.viewer.app import ViewerApp
 from handviz.viewer.pose import POSITION_RANGES
-from handviz.viewer.teaching import chain_steps, segment_points
+from handviz.viewer.teaching import TeachPanel, chain_steps, segment_points
 from tests.browser.conftest import (
     HAND_RECEIVED,
     close_notification,
+    open_folder,
     open_viewer,
     slider_number_box,
     slider_thumb,
@@ -62,10 +63,10 @@ def viewer(model, rec, fitter, tmp_path_factory):
         port=free_port(),
         demo_dir=tmp_path_factory.mktemp("no-demo"),
     )
-    app.open_recording("demo.npz")
+    app.session.open_recording("demo.npz")
     app.player.pause()
     app.player.seek(5)
-    assert wait_until(lambda: app.current is not None and app.current.index == 5)
+    assert wait_until(lambda: app.session.current is not None and app.session.current.index == 5)
     yield app
     app.stop()
 
@@ -123,6 +124,8 @@ def test_21_pose_sliders_with_the_documented_ranges(page):
 
 def test_number_box_and_keyboard_drive_the_served_pose(page, viewer, model, browser_context):
     page.get_by_role("tab", name="Pose").click()
+    open_folder(page, "Index (I)", "pip_I")
+    open_folder(page, "Middle (M)", "mcp_x_M")
     box = slider_number_box(page, "pip_I")
     box.fill("45")
     box.press("Enter")
@@ -156,7 +159,7 @@ def test_preset_buttons_and_reset(page, viewer):
     assert wait_until(lambda: viewer.store.value("pip_M") == 110.0)
     assert wait_until(lambda: slider_thumb(page, "pip_M").get_attribute("aria-valuenow") == "110")
     page.get_by_role("button", name="Reset").click()
-    assert wait_until(lambda: np.array_equal(viewer.store.theta, viewer.home))
+    assert wait_until(lambda: np.array_equal(viewer.store.theta, viewer.session.home))
 
 
 def test_fit_this_frame_finishes_reports_a_residual_and_moves_the_sliders(page, viewer, rec):
@@ -185,19 +188,20 @@ def test_teaching_panel_shows_the_chain_and_steps_through_it(page, viewer, model
     assert text.count() > 0
     for _ in range(3):
         page.get_by_role("button", name="next factor ▶").click()
-    assert wait_until(lambda: viewer.teaching.step.value == 3)
+    assert wait_until(lambda: viewer.panel(TeachPanel).step.value == 3)
     page.get_by_text(re.compile(r"Step 3: N3 = Tr\(0, Lm, 0\)")).wait_for()
-    # the segment drawn in the page is at the partial product of the last three factors
+    # the segment drawn in the page is at the partial product of the last three factors,
+    # in rest-pose coordinates drawn beside the hand
     chain = model.chain("L_distal", viewer.store.theta)
     point = next(iter(segment_points(model, "L_distal").values()))
-    want = chain_steps(chain, point)[3].partial[:3, 3]
+    want = chain_steps(chain, point)[3].partial[:3, 3] + viewer.panel(TeachPanel).origin
 
     def drawn():
         node = "window.__viserMutable.nodeRefFromName['/teaching/segment']"
         return np.array(page.evaluate(f"() => {node}.position.toArray()"))
 
     assert wait_until(lambda: np.allclose(drawn(), want, atol=0.01))
-    assert viewer.teaching.show.value  # stepping turned the overlay on
+    assert viewer.panel(TeachPanel).show.value  # stepping turned the overlay on
     if SHOTS:
         page.screenshot(path=str(Path(SHOTS) / "teaching.png"))
 
@@ -230,14 +234,15 @@ def test_screenshot_is_not_blank(page, viewer):
 
 
 def test_failing_source_and_bad_recording_show_notices(page, viewer):
-    viewer.open_source("realsense")
+    viewer.session.open_source("realsense")
     page.locator(".mantine-Notification-root", has_text="Source 'realsense' stopped").wait_for()
     assert page.get_by_text("unplugged").count() > 0
     close_notification(page, "Source 'realsense' stopped")
-    assert not viewer.open_recording("missing.npz")
+    assert not viewer.session.open_recording("missing.npz")
     page.locator(".mantine-Notification-root", has_text="Recording not loaded").wait_for()
     # the viewer keeps serving: a slider still moves the pose
     page.get_by_role("tab", name="Pose").click()
+    open_folder(page, "Ring (R)", "pip_R")
     box = slider_number_box(page, "pip_R")
     box.fill("33")
     box.press("Enter")

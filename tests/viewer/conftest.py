@@ -1,4 +1,5 @@
-"""A viewer on a free loopback port per test, stopped afterwards."""
+"""A viewer on a free loopback port per test, stopped afterwards (it plays with no tab open:
+these tests drive it without a browser)."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ def make_app(tmp_path):
 
     def make(backends, **kw) -> ViewerApp:
         kw.setdefault("demo_dir", tmp_path / "no-demo-data")
+        kw.setdefault("idle_without_tabs", False)
         app = ViewerApp(backends=backends, host="127.0.0.1", port=free_port(), **kw)
         apps.append(app)
         return app

@@ -1,21 +1,26 @@
 """Stand-ins for the depth and fitting capabilities, built from the model with numpy.
 
 They behave like the contracts the viewer is written against (a recording: len, [i], fps,
-theta, intrinsics; a frame: depth, intrinsics, timestamp, index, points(); a fit result:
-theta, joints, residual_mean_mm, ...), so the viewer's own logic can be tested on its own.
+theta, intrinsics; a frame: depth, intrinsics, timestamp, index, points(); a segmentation: a
+HandSegment; a fit result: theta, joints, residual_mean_mm, ...; a fit runner), so the viewer's
+own logic can be tested on its own, and fast.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import trimesh
 
 from handviz import HandModel
+from handviz.depth.segmentation import HandSegment
 from handviz.viewer.backends import Backends
+from handviz.viewer.fitjobs import FitJob, RunnerEvent, TrackContinuity
 
 
 @dataclass
@@ -151,19 +156,56 @@ class FakeFitter:
                 self.concurrent -= 1
 
 
+def fake_segment(frame: FakeFrame) -> HandSegment:
+    """A segmentation that finds the hand in every point of a fake frame."""
+    h, w = frame.depth.shape
+    return HandSegment(frame.cloud, np.zeros((h, w), np.float32), (0, 0, w, h), (h, w))
+
+
+class InlineFitRunner:
+    """Runs fits with a fit function (and a tracker class) in the calling (worker) thread."""
+
+    def __init__(self, fit_frame: Callable[..., Any], tracker_factory, model: HandModel):
+        self._fit_frame = fit_frame
+        self._tracker_factory = tracker_factory
+        self._model = model
+        self._tracker = None
+        self._continuity = TrackContinuity()
+        self.starts = 0
+
+    def start(self) -> None:
+        self.starts += 1
+
+    def __call__(self, job: FitJob) -> Any:
+        if job.kind == "track" and self._tracker_factory is not None:
+            if self._continuity.reset_for(job) or self._tracker is None:
+                self._tracker = self._tracker_factory(self._model)
+            return self._tracker.update(job.points, job.depth)
+        return self._fit_frame(job.points, self._model, depth=job.depth, init=job.init)
+
+    def close(self) -> None:
+        pass
+
+
+def _no_fitter(points, model, depth=None, init=None):
+    raise RuntimeError("no fitter in this test")
+
+
 def fake_backends(model: HandModel, recording=None, fitter=None, source=None) -> Backends:
-    b = Backends()
-    if recording is not None:
+    """Backends of stand-ins: this recording for any path (but one naming "missing"), this
+    live source for any name, segmentation that keeps every point, fits by ``fitter``."""
 
-        def open_recording(path: str):
-            if "missing" in path:
-                raise FileNotFoundError(f"no such recording: {path}")
-            return recording
+    def open_recording(path: str):
+        if recording is None or "missing" in path:
+            raise FileNotFoundError(f"no such recording: {path}")
+        return recording
 
-        b.open_recording = open_recording
-    if source is not None:
-        b.open_source = lambda name: source
-    if fitter is not None:
-        b.fit_frame = fitter
-    b.missing = {"api": "REST service: not wired in this test"}
-    return b
+    def open_source(name: str):
+        if source is None:
+            raise FileNotFoundError(f"no such source: {name}")
+        return source
+
+    def fit_runner(model: HandModel, on_event: Callable[[RunnerEvent], None]) -> InlineFitRunner:
+        return InlineFitRunner(fitter or _no_fitter, None, model)
+
+    return Backends(open_recording, open_source, fake_segment, fit_runner)

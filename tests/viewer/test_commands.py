@@ -3,12 +3,9 @@
 import json
 import urllib.request
 
-import pytest
-
 from handviz.cli import build_parser
-from handviz.viewer.backends import Backends, discover
 from handviz.viewer.commands import start
-from tests.conftest import free_port
+from tests.conftest import free_port, wait_until
 from tests.viewer.fakes import FakeRecording, fake_backends
 
 
@@ -28,12 +25,12 @@ def test_a_recording_that_will_not_load_is_one_message_and_the_viewer_runs(model
         assert api is None
         assert messages == ["recording missing.npz not loaded: no such recording: missing.npz."]
         assert _get(app.url + "/")[0] == 200
-        assert app.notices[-1][0] == "Recording not loaded: missing.npz"  # tabs see it too
+        assert app.notices.kept[-1][0] == "Recording not loaded: missing.npz"  # tabs see it too
     finally:
         app.stop()
 
 
-def test_no_arguments_plays_the_first_demo_recording(model, tmp_path):
+def test_no_arguments_shows_the_first_demo_recording_paused_on_its_first_frame(model, tmp_path):
     (tmp_path / "b.npz").write_bytes(b"")
     (tmp_path / "a.npz").write_bytes(b"")
     opened = []
@@ -43,28 +40,25 @@ def test_no_arguments_plays_the_first_demo_recording(model, tmp_path):
     app, api, messages = start(_args("--no-api"), backends, demo_dir=tmp_path)
     try:
         assert opened == [str(tmp_path / "a.npz")] and messages == []
-        assert app.feed is not None and app.feed.name == "a.npz"
+        assert app.session.feed is not None and app.session.feed.name == "a.npz"
+        assert wait_until(lambda: app.session.current is not None)
+        assert app.session.current.index == 0 and not app.player.playing
     finally:
         app.stop()
 
 
-def test_without_depth_input_the_model_alone_with_the_reason(tmp_path):
-    backends = Backends(missing={"depth": "depth input: not in this build", "api": "no REST"})
-    app, api, messages = start(_args(), backends, demo_dir=tmp_path)
+def test_no_data_is_the_model_alone(model, tmp_path):
+    (tmp_path / "a.npz").write_bytes(b"")
+    app, api, messages = start(_args("--no-data", "--no-api"), fake_backends(model), tmp_path)
     try:
-        assert messages == [
-            "no demo recording: depth input: not in this build",
-            "REST service not started: no REST",
-        ]
-        assert app.feed is None and _get(app.url + "/")[0] == 200
+        assert messages == [] and app.session.feed is None
+        assert _get(app.url + "/")[0] == 200
     finally:
         app.stop()
 
 
-def test_the_rest_service_runs_beside_the_viewer(tmp_path):
-    backends = discover()
-    if not backends.has_api:
-        pytest.skip(backends.why_missing("api"))
+def test_the_rest_service_runs_beside_the_viewer(model, tmp_path):
+    backends = fake_backends(model)
     port = free_port()
     app, api, messages = start(_args("--no-data", "--api-port", str(port)), backends, tmp_path)
     try:

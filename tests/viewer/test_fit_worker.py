@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from handviz.viewer.fitting import FitJob, FitWorker, ThreadFitRunner, result_theta
+from handviz.viewer.fitjobs import FitJob, FitProcessLost, FitWorker, result_theta
+from handviz.viewer.fitproc import ProcessFitRunner
+from tests.viewer.fakes import InlineFitRunner
 
 
 def _job(kind, i):
@@ -115,7 +117,7 @@ def test_a_track_goes_on_until_tracking_restarts(model):
         def update(self, points, depth):
             return len(made)
 
-    runner = ThreadFitRunner(lambda *a, **k: None, CountingTracker, model)
+    runner = InlineFitRunner(lambda *a, **k: None, CountingTracker, model)
 
     def track(i, track_id=1):
         return runner(FitJob("track", i, np.zeros((5, 3)), None, None, track_id))
@@ -128,9 +130,6 @@ def test_a_track_goes_on_until_tracking_restarts(model):
 
 
 def test_the_fitting_process_fits_and_reports_bad_input(model):
-    pytest.importorskip("handviz.fitting")
-    from handviz.viewer.fitting import ProcessFitRunner
-
     runner = ProcessFitRunner(model)
     try:
         theta = np.zeros(21)
@@ -152,26 +151,33 @@ def test_the_fitting_process_fits_and_reports_bad_input(model):
 
 
 def test_a_fitting_process_that_dies_is_reported_and_started_again(model):
-    pytest.importorskip("handviz.fitting")
+    import os
+    import signal
     import threading
-
-    from handviz.viewer.fitting import ProcessFitRunner
 
     theta = np.zeros(21)
     theta[:3] = (0.0, -50.0, -450.0)
     pts, _ = trimesh.sample.sample_surface(model.mesh(theta), 1500, seed=3)
-    runner = ProcessFitRunner(model)
+    events = []
+    runner = ProcessFitRunner(model, events.append)
     try:
-        runner.start()
-        proc = runner._proc
-        killer = threading.Timer(0.3, proc.kill)  # dies in the middle of a global search
+        assert runner.wait_ready()
+        pid = runner.pid
+        # dies in the middle of a global search
+        killer = threading.Timer(0.3, os.kill, (pid, signal.SIGKILL))
         killer.start()
-        with pytest.raises(RuntimeError, match="fitting process stopped"):
-            runner(FitJob("fit", 0, np.asarray(pts), None, None))
+        job = FitJob("fit", 0, np.asarray(pts), None, None)
+        with pytest.raises(RuntimeError, match="fitting process stopped") as lost:
+            runner(job)
         killer.join()
-        # the next fit gets a new process, which answers
+        assert isinstance(lost.value, FitProcessLost) and lost.value.reported
+        # the viewer heard which fit was lost, and a new process was started at once
+        stopped = [e for e in events if e.kind == "stopped"]
+        assert len(stopped) == 1 and stopped[0].lost is job and "SIGKILL" in stopped[0].detail
+        assert runner.pid != pid and runner.wait_ready(60)
+        assert [e.kind for e in events] == ["ready", "stopped", "ready"]
+        # the next fit goes to the new process, which answers
         assert runner(FitJob("fit", 1, np.asarray(pts), None, theta)).residual_median_mm < 2.0
-        assert runner._proc is not proc
     finally:
         runner.close()
     with pytest.raises(RuntimeError, match="stopping"):
@@ -181,7 +187,6 @@ def test_a_fitting_process_that_dies_is_reported_and_started_again(model):
 def test_the_fitting_process_gets_what_handviz_fit_gets(model):
     # the segmented depth image crosses the pipe with its arm axis and the window of the
     # whole frame's depth that the model-to-data term reads: the process fits as in-process
-    pytest.importorskip("handviz.fitting")
     import pickle
     from pathlib import Path
 
@@ -190,7 +195,6 @@ def test_the_fitting_process_gets_what_handviz_fit_gets(model):
     from handviz.fitting.frame import image_evidence
     from handviz.pipeline import segmented_depth
     from handviz.viewer.fitproc import pack_depth, unpack_depth
-    from handviz.viewer.fitting import ProcessFitRunner
 
     rec = open_recording(Path(__file__).parents[2] / "demo_data" / "open_to_fist.npz")
     frame = rec[20]

@@ -5,8 +5,9 @@ import time
 
 import numpy as np
 
-from handviz.viewer.playback import LiveFeed, Player, RecordingFeed, frame_points
-from tests.viewer.fakes import FailingSource, FakeRecording
+from handviz.viewer.feeds import LiveFeed, RecordingFeed, frame_points
+from handviz.viewer.player import Player
+from tests.viewer.fakes import FailingSource, FakeRecording, fake_segment
 
 
 class _Sink:
@@ -33,7 +34,7 @@ class _Sink:
 
 
 def _player(sink):
-    return Player(sink.on_frame, sink.on_error, prepare=lambda raw: raw.points())
+    return Player(sink.on_frame, sink.on_error, prepare=lambda raw, feed, i: raw.points())
 
 
 def test_recording_plays_in_order_and_stops_at_the_end_without_loop(model):
@@ -87,7 +88,7 @@ def test_slow_consumer_skips_frames_instead_of_queueing(model):
         shown.append(frame.index)
         time.sleep(0.05)  # 20 frames/s for a 100 fps recording
 
-    player = Player(slow, lambda n, e: None, prepare=lambda raw: raw.points())
+    player = Player(slow, lambda n, e: None, prepare=lambda raw, feed, i: raw.points())
     player.loop = False
     player.load(RecordingFeed(rec, "fake"))
     time.sleep(0.6)
@@ -116,7 +117,7 @@ def test_failing_live_source_reports_and_player_takes_the_next_feed(model):
 
 def test_frame_points_thins_evenly(model):
     rec = FakeRecording(model, n_frames=1, n_points=1000)
-    pts = frame_points(rec[0], None, True, 300)
+    pts = frame_points(rec[0], fake_segment, True, 300)
     assert 250 <= len(pts) <= 300
     np.testing.assert_array_equal(pts, rec[0].points()[::4])
-    assert len(frame_points(rec[0], None, True, 0)) == 1000  # 0 = no limit
+    assert len(frame_points(rec[0], fake_segment, True, 0)) == 1000  # 0 = no limit

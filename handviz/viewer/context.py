@@ -1,0 +1,60 @@
+"""What the panels share (:class:`ViewerContext`), and what a panel is (:class:`Panel`).
+
+A panel is one tab: a module with one :class:`Panel` subclass that builds its GUI handles from
+the context, owns their callbacks, and listens to the shared state it shows (the pose store,
+the session's frames). Panels talk to each other only through that shared state.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import viser
+
+from handviz.model import HandModel
+from handviz.viewer.backends import Backends
+from handviz.viewer.player import Player
+from handviz.viewer.scene import SceneDrawing
+from handviz.viewer.session import Notices, Session
+from handviz.viewer.state import PoseStore
+
+
+@dataclass(frozen=True)
+class ViewerContext:
+    """The viewer's shared parts, given to every panel."""
+
+    server: viser.ViserServer
+    model: HandModel
+    store: PoseStore  # the one pose every tab sees
+    scene: SceneDrawing  # the hand, the ghost, the points, the sensor
+    session: Session  # the feed, the frame on screen, the home pose
+    backends: Backends
+    notices: Notices
+
+    @property
+    def gui(self) -> viser.GuiApi:
+        return self.server.gui
+
+    @property
+    def player(self) -> Player:
+        return self.session.player
+
+    def notify(self, client: viser.ClientHandle | None, title: str, body: str) -> None:
+        """An error notice in one tab (``client``) or in every tab (None)."""
+        self.notices.notify(client, title, body)
+
+
+class Panel:
+    """One tab of the viewer. Subclasses name the tab (``title``, ``icon``), say in ``help``
+    what the panel does and one thing to try, and build their GUI in ``__init__``."""
+
+    title: ClassVar[str]
+    icon: ClassVar[viser.IconName]
+    help: ClassVar[str]
+
+    def __init__(self, ctx: ViewerContext):
+        self.ctx = ctx
+
+    def close(self) -> None:
+        """Stop what the panel started (threads, processes); the viewer is stopping."""
