@@ -87,7 +87,7 @@ class ViewerApp:
         self.panels: dict[type[Panel], Panel] = {}
         tabs = self.server.gui.add_tab_group()
         for kind in PANELS:
-            with tabs.add_tab(kind.title, kind.icon):
+            with tabs.add_tab(kind.title):
                 self.server.gui.add_markdown(kind.help)
                 self.panels[kind] = kind(self.context)
 

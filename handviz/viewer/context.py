@@ -46,11 +46,11 @@ class ViewerContext:
 
 
 class Panel:
-    """One tab of the viewer. Subclasses name the tab (``title``, ``icon``), say in ``help``
-    what the panel does and one thing to try, and build their GUI in ``__init__``."""
+    """One tab of the viewer. Subclasses name the tab (``title``: six fit in one row of the
+    panel without icons), say in ``help`` what the panel does and one thing to try, and build
+    their GUI in ``__init__``."""
 
     title: ClassVar[str]
-    icon: ClassVar[viser.IconName]
     help: ClassVar[str]
 
     def __init__(self, ctx: ViewerContext):

@@ -24,7 +24,6 @@ class ExportPanel(Panel):
     """Downloads of the current pose: the posed mesh and the pose file."""
 
     title = "Export"
-    icon = viser.Icon.DOWNLOAD
     help = (
         "The current pose as your browser's download: the posed mesh (GLB for Blender or a "
         "web page, OBJ) or the pose file (JSON, the body of POST /fk). **Try:** press "

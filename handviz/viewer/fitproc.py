@@ -173,6 +173,11 @@ class ProcessFitRunner:
         proc = self._proc
         return None if proc is None else proc.popen.pid
 
+    @property
+    def fitting(self) -> FitJob | None:
+        """The job the process is fitting now, if any."""
+        return self._in_flight
+
     def start(self) -> None:
         """Start the process now if none runs (its imports and warm-up take a few seconds)."""
         with self._lock:

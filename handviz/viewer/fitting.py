@@ -94,7 +94,6 @@ class FitPanel(Panel):
     """Buttons, status lines and the ground-truth comparison."""
 
     title = "Fit"
-    icon = viser.Icon.TARGET
     help = (
         "Fits the model to the frame's hand points (a global search, about half a second), or "
         "tracks every frame while playing. **Try:** press *Fit this frame*, then compare the "

@@ -17,7 +17,6 @@ class PlaybackPanel(Panel):
     """Source, play and pause, scrubber, speed, loop, and what is on screen."""
 
     title = "Playback"
-    icon = viser.Icon.PLAYER_PLAY
     help = (
         "Depth frames beside the model: a bundled demo recording (with ground truth), a file, "
         "or a live sensor. **Try:** press *Play*, or drag *Frame* to step through it."

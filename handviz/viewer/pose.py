@@ -91,7 +91,6 @@ class PosePanel(Panel):
     """The 21 sliders in the seed's groups, presets, pose files and the /fk body."""
 
     title = "Pose"
-    icon = viser.Icon.HAND_STOP
     help = (
         "The 21 pose parameters of the hand, in the seed's groups (degrees and mm); every tab "
         "sees the same pose. **Try:** click a finger in the 3D view to open its sliders here, "

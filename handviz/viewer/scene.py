@@ -75,11 +75,14 @@ def framing(
     ty = np.tan(fov / 2)
     tx = ty * aspect
     half_width = fill * (1.0 - covered)  # of the free part, in normalised device units
+    middle = -covered  # the free part's middle, in normalised device units
     q = pts - centre
     depth = q @ forward
-    need = np.maximum(np.abs(q @ right) / (half_width * tx), np.abs(q @ up) / (fill * ty)) - depth
+    # a point's offset from the free part's middle over its depth, for a camera looking at
+    # ``centre`` shifted right by covered * distance * tx (so the centre sits in that middle)
+    across = np.abs(q @ right - middle * tx * depth) / (half_width * tx)
+    need = np.maximum(across, np.abs(q @ up) / (fill * ty)) - depth
     distance = max(float(need.max()), float((-depth).max()) + 30.0, 60.0)
-    # the free part's middle is ``covered`` left of the view's: look a little right of centre
     look_at = centre + right * covered * distance * tx
     return look_at - forward * distance, look_at
 
@@ -138,7 +141,7 @@ class HandDrawing:
                 [colour or part_colour(prims[i].segment)[:3] for i in idx], dtype=np.uint8
             )
             handle = scene.add_batched_meshes_simple(
-                f"{name}/{kind}s",
+                f"{name}/{'boxes' if kind == 'box' else 'cylinders'}",
                 unit[kind].vertices,
                 unit[kind].faces,
                 batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(idx), 1)),

@@ -117,9 +117,9 @@ class Session:
             on_state=self._state_changed,
             watched=not idle_without_tabs,
         )
+        self._tabs: set[int] = set()
+        self._tabs_lock = threading.Lock()
         if idle_without_tabs:
-            self._tabs: set[int] = set()
-            self._tabs_lock = threading.Lock()
             server.on_client_connect(lambda client: self._watch(client.client_id, True))
             server.on_client_disconnect(lambda client: self._watch(client.client_id, False))
 

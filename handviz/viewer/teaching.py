@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import trimesh
-import viser
 
 from handviz.model import HandModel
 from handviz.model.fingers import FINGER, FINGER_JOINTS, FINGER_SEGMENTS, SEGMENT_NAMES
@@ -220,7 +219,6 @@ class TeachPanel(Panel):
     """GUI and scene overlay of the teaching view."""
 
     title = "Teach"
-    icon = viser.Icon.SCHOOL
     help = (
         "How forward kinematics places a segment: its chain of the seed's factors, applied to a "
         "point one at a time, right to left. The rest-pose steps are drawn beside the posed hand "
@@ -396,7 +394,7 @@ class TeachPanel(Panel):
             "/teaching/rest_origin/label",
             "origin of the rest-pose coordinates (drawn beside the hand)",
             font_screen_scale=0.7,
-            position=(0, -14, 0),
+            position=(0, -30, 0),
         )
         self.origin_frame = scene.add_frame(
             "/teaching/current_frame", axes_length=45.0, axes_radius=1.6, origin_radius=3.0

@@ -48,7 +48,6 @@ class ViewPanel(Panel):
     """The camera, the points' options and colours, joint frames and labels."""
 
     title = "View"
-    icon = viser.Icon.EYE
     help = (
         "How the scene is drawn: the depth points (beside the model or over it), their "
         "colours, joint frames and labels. **Try:** orbit away with the mouse, then press "
@@ -63,7 +62,7 @@ class ViewPanel(Panel):
         self.frame_hand = gui.add_button(
             "Frame the hand",
             icon=viser.Icon.FOCUS_2,
-            hint="Move this tab's camera onto the hand (and its points, when cut to the hand)",
+            hint="Move this tab's camera onto the hand, large",
         )
         self.hide_points = gui.add_checkbox("Hide points", False, hint="The model alone")
         self.cloud_apart = gui.add_checkbox(
@@ -113,17 +112,14 @@ class ViewPanel(Panel):
         self.colour_runner.stop()
 
     # -- camera -----------------------------------------------------------------------------
-    def hand_extent(self) -> np.ndarray:
-        """What "Frame the hand" shows: the hand, and its points when cut to the hand."""
-        return self.ctx.scene.hand_extent(with_points=bool(self.hand_only.value))
-
     def _on_frame_hand(self, event: viser.GuiEvent) -> None:
         if event.client is not None:
-            frame_client(event.client, self.hand_extent())
+            frame_client(event.client, self.ctx.scene.hand_extent(with_points=False))
 
     def _frame_tab(self, client: viser.ClientHandle) -> None:
-        """A new tab: the hand large for its own size (the initial camera assumes one)."""
-        frame_client(client, self.hand_extent())
+        """A new tab sees the hand large for its own size (the initial camera assumes one),
+        and the points beside it when they are the hand's."""
+        frame_client(client, self.ctx.scene.hand_extent(with_points=bool(self.hand_only.value)))
 
     def _feed_changed(self, feed: Feed | None, message: str) -> None:
         self._new_feed = feed is not None

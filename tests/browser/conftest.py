@@ -8,6 +8,7 @@ from __future__ import annotations
 import re
 import time
 
+import numpy as np
 import pytest
 
 from tests.conftest import wait_until as shared_wait_until
@@ -34,7 +35,7 @@ def browser_context():
         playwright_api.sync_playwright() as p,
         chromium(p, VIEWPORT, accept_downloads=True) as context,
     ):
-        context.set_default_timeout(20_000)
+        context.set_default_timeout(60_000)  # software WebGL on a busy machine: slow pages
         yield context
 
 
@@ -131,3 +132,60 @@ def slider_number_box(page, label: str):
 def wait_until(pred, timeout: float = 15.0) -> bool:
     """:func:`tests.conftest.wait_until` with the longer default a software-rendered page needs."""
     return shared_wait_until(pred, timeout)
+
+
+_PROJECT = """([name, n]) => {
+  const m = window.__viserMutable, node = m.nodeRefFromName[name], out = [];
+  if (!node) return out;
+  m.camera.updateMatrixWorld();
+  node.updateMatrixWorld(true);
+  const V = m.camera.position.constructor;
+  let batched = null;
+  node.traverse(c => { if (c.isInstancedMesh2) batched = c; });
+  if (n > 0 && batched) {
+    const M = new batched.matrixWorld.constructor();
+    for (let i = 0; i < n; i++) {
+      batched.getMatrixAt(i, M);
+      const p = new V().setFromMatrixPosition(M).applyMatrix4(batched.matrixWorld);
+      out.push(p.project(m.camera));
+    }
+  } else {
+    out.push(node.getWorldPosition(new V()).project(m.camera));
+  }
+  return out.map(p => [p.x, p.y, p.z]);
+}"""
+
+
+def projected(page, name: str, instances: int = 0) -> np.ndarray:
+    """Where a node (or the first ``instances`` instances of a batched one) is on the page's
+    view, in normalised device coordinates (x, y in [-1, 1] inside the view; z < 1 in front of
+    the far plane), through the page's own three.js camera."""
+    return np.array(page.evaluate(_PROJECT, [name, instances])).reshape(-1, 3)
+
+
+def to_pixels(page, ndc: np.ndarray) -> list[tuple[float, float]]:
+    """NDC (x, y) on the page's canvas, in page pixels (for ``page.mouse``)."""
+    box = page.evaluate(
+        "() => { const r = window.__viserMutable.canvas.getBoundingClientRect();"
+        " return [r.left, r.top, r.width, r.height]; }"
+    )
+    left, top, width, height = box
+    return [(left + (x + 1) / 2 * width, top + (1 - y) / 2 * height) for x, y in ndc[:, :2]]
+
+
+def camera_position(page) -> np.ndarray:
+    return np.array(page.evaluate("() => window.__viserMutable.camera.position.toArray()"))
+
+
+def wait_camera_still(page, timeout: float = 30.0) -> bool:
+    """Wait until the page's camera has stopped moving (a move may be animated)."""
+    last = [camera_position(page)]
+
+    def still() -> bool:
+        time.sleep(0.3)
+        now = camera_position(page)
+        moved = not np.allclose(now, last[0], atol=1e-3)
+        last[0] = now
+        return not moved
+
+    return wait_until(still, timeout)

@@ -44,9 +44,7 @@ def test_fit_this_frame_on_the_demo_recording(browser_context, viewer):
     compared = re.compile(r"ground truth of frame 30: mean joint error [0-9.]+ mm")
     page.get_by_text(compared).wait_for()
     assert viewer.scene.ghost.visible
-    if SHOTS:
-        page.get_by_role("tab", name="Playback").click()
-        page.get_by_text("Points beside the model").click()
+    if SHOTS:  # the points are beside the model by default
         page.wait_for_timeout(2000)
         page.screenshot(path=str(Path(SHOTS) / "viewer-fitted.png"))
     page.close()

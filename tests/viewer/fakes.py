@@ -55,10 +55,17 @@ def surface_points(model: HandModel, theta: np.ndarray, n: int, seed: int = 0) -
 
 
 class FakeRecording:
-    """Frames of a hand that bends its index finger, with ground truth."""
+    """Frames of a hand that bends its index finger, with ground truth.
 
-    def __init__(self, model: HandModel, n_frames: int = 12, n_points: int = 600, fps=30.0):
+    ``arrays``: the frames are bare (N, 3) point arrays (no depth image: nothing to segment,
+    the fit gets every point and no depth, so the real fitting process can fit them).
+    """
+
+    def __init__(
+        self, model: HandModel, n_frames: int = 12, n_points: int = 600, fps=30.0, arrays=False
+    ):
         self.fps = fps
+        self.arrays = arrays
         self.intrinsics = Intrinsics()
         theta = np.zeros((n_frames, 21))
         theta[:, :3] = (10.0, -60.0, -500.0)
@@ -73,9 +80,9 @@ class FakeRecording:
     def __len__(self) -> int:
         return len(self._frames)
 
-    def __getitem__(self, i: int) -> FakeFrame:
+    def __getitem__(self, i: int) -> FakeFrame | np.ndarray:
         self.reads.append(i)
-        return self._frames[i]
+        return self._frames[i].cloud if self.arrays else self._frames[i]
 
     def frame_with(self, points: np.ndarray) -> FakeFrame:
         """The frame these points came from."""
@@ -126,7 +133,8 @@ class FakeFitter:
     """Answers with the ground truth of the frame whose points it gets, after ``delay`` s.
 
     It counts its calls (frame indices); ``gate`` (an Event) holds every fit until it is set,
-    to test what happens meanwhile.
+    to test what happens meanwhile; ``turns`` (a semaphore, when given) lets one fit answer per
+    release.
     """
 
     def __init__(self, model: HandModel, recording: FakeRecording, delay: float = 0.0):
@@ -138,6 +146,7 @@ class FakeFitter:
         self.max_concurrent = 0
         self.gate = threading.Event()
         self.gate.set()
+        self.turns: threading.Semaphore | None = None
         self._lock = threading.Lock()
 
     def __call__(self, points, model, depth=None, init=None) -> FakeFitResult:
@@ -148,6 +157,8 @@ class FakeFitter:
             frame = self.recording.frame_with(points)
             self.calls.append(frame.index)
             self.gate.wait(30)
+            if self.turns is not None:
+                self.turns.acquire(timeout=30)
             time.sleep(self.delay)
             theta = np.asarray(frame.theta, dtype=float)
             return FakeFitResult(theta, model.forward(theta).joint_array, 1.5, 1.2, 5.0, True)

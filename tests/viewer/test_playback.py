@@ -121,3 +121,38 @@ def test_frame_points_thins_evenly(model):
     assert 250 <= len(pts) <= 300
     np.testing.assert_array_equal(pts, rec[0].points()[::4])
     assert len(frame_points(rec[0], fake_segment, True, 0)) == 1000  # 0 = no limit
+
+
+def test_nothing_plays_while_nobody_watches_but_a_seek_shows_its_frame(model):
+    rec = FakeRecording(model, n_frames=30, n_points=20, fps=60.0)
+    sink = _Sink()
+    player = Player(sink.on_frame, sink.on_error, lambda raw, feed, i: raw.points(), watched=False)
+    player.load(RecordingFeed(rec, "fake"), play=True)
+    assert sink.wait_for(lambda: len(sink.frames) == 1)  # the first frame, as a seek
+    time.sleep(0.3)
+    assert [f.index for f in sink.frames] == [0] and rec.reads == [0]  # nothing read since
+    player.seek(7)
+    assert sink.wait_for(lambda: len(sink.frames) == 2) and sink.frames[1].index == 7
+    player.set_watched(True)  # a tab opens: it plays on from the frame on screen
+    assert sink.wait_for(lambda: len(sink.frames) > 5)
+    assert sink.frames[2].index >= 7 and player.playing
+    player.set_watched(False)
+    time.sleep(0.1)
+    shown = len(sink.frames)
+    time.sleep(0.3)
+    assert len(sink.frames) == shown
+    player.stop()
+
+
+def test_pause_at_goes_back_to_the_frame_asked_for(model):
+    rec = FakeRecording(model, n_frames=40, n_points=20, fps=100.0)
+    sink = _Sink()
+    player = _player(sink)
+    player.load(RecordingFeed(rec, "fake"), play=True)
+    assert sink.wait_for(lambda: len(sink.frames) >= 5)
+    asked = sink.frames[2].index  # a frame the player has moved on from
+    player.pause_at(asked)
+    assert sink.wait_for(lambda: sink.frames[-1].index == asked and not player.playing)
+    time.sleep(0.2)
+    assert sink.frames[-1].index == asked and player.index == asked
+    player.stop()

@@ -95,3 +95,21 @@ def test_panel_text_names_the_factors_and_shows_their_numbers(model):
     assert "0.866" in text and "-0.500" in text
     p = steps[2].point
     assert f"p2 = ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) mm" in text
+
+
+def test_the_whole_product_maps_rest_coordinates_to_the_world(model):
+    theta = np.zeros(21)
+    theta[:3] = (-111.8, -99.2, -705.1)
+    theta[11] = 40.0
+    chain = model.chain("I_middle", theta)
+    steps = chain_steps(chain, segment_points(model, "I_middle")["centre"])
+    pip = model.rest_joints()["I_pip"]
+    text = describe_step("I_middle", "centre", steps, len(chain), ("I_pip", pip))
+    assert "maps rest-pose coordinates to world coordinates" in text
+    assert "world frame" not in text
+    t = steps[-1].partial[:3, 3]
+    assert f"Its translation ({t[0]:.1f}, {t[1]:.1f}, {t[2]:.1f}) mm" in text
+    # the segment's joint goes where forward kinematics puts it, not to that translation
+    posed = model.forward(theta).joints["I_pip"]
+    assert f"**({posed[0]:.1f}, {posed[1]:.1f}, {posed[2]:.1f}) mm**" in text
+    assert not np.allclose(posed, t, atol=1.0)
