@@ -306,6 +306,7 @@ def served_figures(seconds: float, browser: bool) -> dict:
 
 def _open_page(app_url: str, viewport: dict, ctx, tab: str, ready_node: str = "/hand/cylinders"):
     page = ctx.new_page()
+    page.set_default_timeout(180_000)  # software WebGL on a busy machine
     page.goto(app_url)
     page.wait_for_function(
         f"() => window.__viserMutable && window.__viserMutable.nodeRefFromName['{ready_node}']"

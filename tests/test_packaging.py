@@ -59,7 +59,7 @@ def test_the_wheel_serves_its_docs_and_lists_its_demos(tmp_path):
         "import handviz, sys\n"
         "from fastapi.testclient import TestClient\n"
         "from handviz.api.service import create_app\n"
-        "from handviz.viewer.app import demo_recordings\n"
+        "from handviz.viewer.feeds import demo_recordings\n"
         "assert handviz.__file__.startswith(sys.prefix), handviz.__file__\n"
         "client = TestClient(create_app())\n"
         "assert client.get('/docs').status_code == 200\n"

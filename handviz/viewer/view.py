@@ -119,6 +119,8 @@ class ViewPanel(Panel):
     def _frame_tab(self, client: viser.ClientHandle) -> None:
         """A new tab sees the hand large for its own size (the initial camera assumes one),
         and the points beside it when they are the hand's."""
+        if client.client_id not in self.ctx.server.get_clients():
+            return  # closed already
         frame_client(client, self.ctx.scene.hand_extent(with_points=bool(self.hand_only.value)))
 
     def _feed_changed(self, feed: Feed | None, message: str) -> None:
