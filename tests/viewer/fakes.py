@@ -1,21 +1,26 @@
 """Stand-ins for the depth and fitting capabilities, built from the model with numpy.
 
 They behave like the contracts the viewer is written against (a recording: len, [i], fps,
-theta, intrinsics; a frame: depth, intrinsics, timestamp, index, points(); a fit result:
-theta, joints, residual_mean_mm, ...), so the viewer's own logic can be tested on its own.
+theta, intrinsics; a frame: depth, intrinsics, timestamp, index, points(); a segmentation: a
+HandSegment; a fit result: theta, joints, residual_mean_mm, ...; a fit runner), so the viewer's
+own logic can be tested on its own, and fast.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import trimesh
 
 from handviz import HandModel
+from handviz.depth.segmentation import HandSegment
 from handviz.viewer.backends import Backends
+from handviz.viewer.fitjobs import FitJob, RunnerEvent, TrackContinuity
 
 
 @dataclass
@@ -50,10 +55,17 @@ def surface_points(model: HandModel, theta: np.ndarray, n: int, seed: int = 0) -
 
 
 class FakeRecording:
-    """Frames of a hand that bends its index finger, with ground truth."""
+    """Frames of a hand that bends its index finger, with ground truth.
 
-    def __init__(self, model: HandModel, n_frames: int = 12, n_points: int = 600, fps=30.0):
+    ``arrays``: the frames are bare (N, 3) point arrays (no depth image: nothing to segment,
+    the fit gets every point and no depth, so the real fitting process can fit them).
+    """
+
+    def __init__(
+        self, model: HandModel, n_frames: int = 12, n_points: int = 600, fps=30.0, arrays=False
+    ):
         self.fps = fps
+        self.arrays = arrays
         self.intrinsics = Intrinsics()
         theta = np.zeros((n_frames, 21))
         theta[:, :3] = (10.0, -60.0, -500.0)
@@ -68,9 +80,9 @@ class FakeRecording:
     def __len__(self) -> int:
         return len(self._frames)
 
-    def __getitem__(self, i: int) -> FakeFrame:
+    def __getitem__(self, i: int) -> FakeFrame | np.ndarray:
         self.reads.append(i)
-        return self._frames[i]
+        return self._frames[i].cloud if self.arrays else self._frames[i]
 
     def frame_with(self, points: np.ndarray) -> FakeFrame:
         """The frame these points came from."""
@@ -121,7 +133,8 @@ class FakeFitter:
     """Answers with the ground truth of the frame whose points it gets, after ``delay`` s.
 
     It counts its calls (frame indices); ``gate`` (an Event) holds every fit until it is set,
-    to test what happens meanwhile.
+    to test what happens meanwhile; ``turns`` (a semaphore, when given) lets one fit answer per
+    release.
     """
 
     def __init__(self, model: HandModel, recording: FakeRecording, delay: float = 0.0):
@@ -133,6 +146,7 @@ class FakeFitter:
         self.max_concurrent = 0
         self.gate = threading.Event()
         self.gate.set()
+        self.turns: threading.Semaphore | None = None
         self._lock = threading.Lock()
 
     def __call__(self, points, model, depth=None, init=None) -> FakeFitResult:
@@ -143,6 +157,8 @@ class FakeFitter:
             frame = self.recording.frame_with(points)
             self.calls.append(frame.index)
             self.gate.wait(30)
+            if self.turns is not None:
+                self.turns.acquire(timeout=30)
             time.sleep(self.delay)
             theta = np.asarray(frame.theta, dtype=float)
             return FakeFitResult(theta, model.forward(theta).joint_array, 1.5, 1.2, 5.0, True)
@@ -151,19 +167,56 @@ class FakeFitter:
                 self.concurrent -= 1
 
 
+def fake_segment(frame: FakeFrame) -> HandSegment:
+    """A segmentation that finds the hand in every point of a fake frame."""
+    h, w = frame.depth.shape
+    return HandSegment(frame.cloud, np.zeros((h, w), np.float32), (0, 0, w, h), (h, w))
+
+
+class InlineFitRunner:
+    """Runs fits with a fit function (and a tracker class) in the calling (worker) thread."""
+
+    def __init__(self, fit_frame: Callable[..., Any], tracker_factory, model: HandModel):
+        self._fit_frame = fit_frame
+        self._tracker_factory = tracker_factory
+        self._model = model
+        self._tracker = None
+        self._continuity = TrackContinuity()
+        self.starts = 0
+
+    def start(self) -> None:
+        self.starts += 1
+
+    def __call__(self, job: FitJob) -> Any:
+        if job.kind == "track" and self._tracker_factory is not None:
+            if self._continuity.reset_for(job) or self._tracker is None:
+                self._tracker = self._tracker_factory(self._model)
+            return self._tracker.update(job.points, job.depth)
+        return self._fit_frame(job.points, self._model, depth=job.depth, init=job.init)
+
+    def close(self) -> None:
+        pass
+
+
+def _no_fitter(points, model, depth=None, init=None):
+    raise RuntimeError("no fitter in this test")
+
+
 def fake_backends(model: HandModel, recording=None, fitter=None, source=None) -> Backends:
-    b = Backends()
-    if recording is not None:
+    """Backends of stand-ins: this recording for any path (but one naming "missing"), this
+    live source for any name, segmentation that keeps every point, fits by ``fitter``."""
 
-        def open_recording(path: str):
-            if "missing" in path:
-                raise FileNotFoundError(f"no such recording: {path}")
-            return recording
+    def open_recording(path: str):
+        if recording is None or "missing" in path:
+            raise FileNotFoundError(f"no such recording: {path}")
+        return recording
 
-        b.open_recording = open_recording
-    if source is not None:
-        b.open_source = lambda name: source
-    if fitter is not None:
-        b.fit_frame = fitter
-    b.missing = {"api": "REST service: not wired in this test"}
-    return b
+    def open_source(name: str):
+        if source is None:
+            raise FileNotFoundError(f"no such source: {name}")
+        return source
+
+    def fit_runner(model: HandModel, on_event: Callable[[RunnerEvent], None]) -> InlineFitRunner:
+        return InlineFitRunner(fitter or _no_fitter, None, model)
+
+    return Backends(open_recording, open_source, fake_segment, fit_runner)

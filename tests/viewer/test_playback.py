@@ -5,8 +5,9 @@ import time
 
 import numpy as np
 
-from handviz.viewer.playback import LiveFeed, Player, RecordingFeed, frame_points
-from tests.viewer.fakes import FailingSource, FakeRecording
+from handviz.viewer.feeds import LiveFeed, RecordingFeed, frame_points
+from handviz.viewer.player import Player
+from tests.viewer.fakes import FailingSource, FakeRecording, fake_segment
 
 
 class _Sink:
@@ -33,7 +34,7 @@ class _Sink:
 
 
 def _player(sink):
-    return Player(sink.on_frame, sink.on_error, prepare=lambda raw: raw.points())
+    return Player(sink.on_frame, sink.on_error, prepare=lambda raw, feed, i: raw.points())
 
 
 def test_recording_plays_in_order_and_stops_at_the_end_without_loop(model):
@@ -87,7 +88,7 @@ def test_slow_consumer_skips_frames_instead_of_queueing(model):
         shown.append(frame.index)
         time.sleep(0.05)  # 20 frames/s for a 100 fps recording
 
-    player = Player(slow, lambda n, e: None, prepare=lambda raw: raw.points())
+    player = Player(slow, lambda n, e: None, prepare=lambda raw, feed, i: raw.points())
     player.loop = False
     player.load(RecordingFeed(rec, "fake"))
     time.sleep(0.6)
@@ -116,7 +117,42 @@ def test_failing_live_source_reports_and_player_takes_the_next_feed(model):
 
 def test_frame_points_thins_evenly(model):
     rec = FakeRecording(model, n_frames=1, n_points=1000)
-    pts = frame_points(rec[0], None, True, 300)
+    pts = frame_points(rec[0], fake_segment, True, 300)
     assert 250 <= len(pts) <= 300
     np.testing.assert_array_equal(pts, rec[0].points()[::4])
-    assert len(frame_points(rec[0], None, True, 0)) == 1000  # 0 = no limit
+    assert len(frame_points(rec[0], fake_segment, True, 0)) == 1000  # 0 = no limit
+
+
+def test_nothing_plays_while_nobody_watches_but_a_seek_shows_its_frame(model):
+    rec = FakeRecording(model, n_frames=30, n_points=20, fps=60.0)
+    sink = _Sink()
+    player = Player(sink.on_frame, sink.on_error, lambda raw, feed, i: raw.points(), watched=False)
+    player.load(RecordingFeed(rec, "fake"), play=True)
+    assert sink.wait_for(lambda: len(sink.frames) == 1)  # the first frame, as a seek
+    time.sleep(0.3)
+    assert [f.index for f in sink.frames] == [0] and rec.reads == [0]  # nothing read since
+    player.seek(7)
+    assert sink.wait_for(lambda: len(sink.frames) == 2) and sink.frames[1].index == 7
+    player.set_watched(True)  # a tab opens: it plays on from the frame on screen
+    assert sink.wait_for(lambda: len(sink.frames) > 5)
+    assert sink.frames[2].index >= 7 and player.playing
+    player.set_watched(False)
+    time.sleep(0.1)
+    shown = len(sink.frames)
+    time.sleep(0.3)
+    assert len(sink.frames) == shown
+    player.stop()
+
+
+def test_pause_at_goes_back_to_the_frame_asked_for(model):
+    rec = FakeRecording(model, n_frames=40, n_points=20, fps=100.0)
+    sink = _Sink()
+    player = _player(sink)
+    player.load(RecordingFeed(rec, "fake"), play=True)
+    assert sink.wait_for(lambda: len(sink.frames) >= 5)
+    asked = sink.frames[2].index  # a frame the player has moved on from
+    player.pause_at(asked)
+    assert sink.wait_for(lambda: sink.frames[-1].index == asked and not player.playing)
+    time.sleep(0.2)
+    assert sink.frames[-1].index == asked and player.index == asked
+    player.stop()
