@@ -9,6 +9,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from handviz.fitting.energies import build_energy
+from handviz.fitting.energies.joint_targets import joint_targets
 from handviz.fitting.observation import check_points, observe
 from handviz.fitting.results import FitError, FitResult, make_result, trust
 from handviz.fitting.search import global_search
@@ -37,6 +38,7 @@ def fit_frame(
     init: Mapping[str, float] | Sequence[float] | np.ndarray | None = None,
     settings: FitSettings | None = None,
     sides: Sequence[str] | None = None,
+    targets: Mapping[str, Sequence[float]] | None = None,
 ) -> FitResult:
     """Fit the 21 parameters to one frame's points (P, 3), world mm, with a hand of the model's
     side (a left hand as the right hand's mirror image, :mod:`handviz.fitting.sides`).
@@ -45,22 +47,26 @@ def fit_frame(
     it the term uses an image made from the points. ``init``: a starting pose (mapping or 21
     values); None searches globally. ``sides``: the hands it may be, e.g. ("right", "left"):
     each is fitted and the more trusted fit returned (by its quality verdict, then its energy).
-    Raises FitError for an empty or tiny point cloud.
+    ``targets``: joint name -> world position (mm) that the fit from ``init`` keeps the joint
+    near (the joint-target term: a person's correction holds where the data is ambiguous, the
+    data decides the rest); they need ``init``.
+    Raises FitError for an empty or tiny point cloud, or bad targets.
     """
+    if targets and init is None:
+        raise FitError("joint targets need an initial pose (init): they refine a pose")
     if sides is not None and len(sides) > 1:
-        fits = [
-            fit_frame(points, model.with_side(side), depth=depth, init=init, settings=settings)
-            for side in sides
-        ]
-        return min(fits, key=trust)
+        options = {"depth": depth, "init": init, "settings": settings, "targets": targets}
+        return min((fit_frame(points, model.with_side(s), **options) for s in sides), key=trust)
     if model.is_left:  # the right hand's fit of the mirrored frame (handviz.fitting.sides)
         start = None if init is None else mirror_theta(as_initial_pose(init))
+        names, where = joint_targets(targets or {})
         right = fit_frame(
             mirror_points(check_points(points, 1)),
             model.with_side("right"),
             depth=mirror_depth(depth),
             init=start,
             settings=settings,
+            targets=dict(zip(names, mirror_points(where), strict=True)),
         )
         return mirror_result(right, "left")
     started = time.perf_counter()
@@ -69,7 +75,7 @@ def fit_frame(
     obs = observe(points, depth, settings)
     if init is not None:
         theta0 = as_initial_pose(init)
-        energy = build_energy(data, obs, settings)
+        energy = build_energy(data, obs, settings, targets=targets)
         res = gauss_newton(energy, theta0[None], LOWER, UPPER, settings.least_squares)
         theta, cost, iters, conv = res.thetas[0], res.costs[0], res.iterations, res.converged[0]
     else:

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field, fields
 from handviz.fitting.energies import (
     CollisionSettings,
     DataToModelSettings,
+    JointTargetSettings,
     ModelToDataSettings,
     TemporalSettings,
 )
@@ -37,6 +38,7 @@ __all__ = [
     "FailureSettings",
     "FitSettings",
     "HybridSettings",
+    "JointTargetSettings",
     "LeastSquaresSettings",
     "ModelToDataSettings",
     "ObservationSettings",
@@ -104,6 +106,7 @@ class FitSettings:
     model_to_data: ModelToDataSettings = field(default_factory=ModelToDataSettings)
     collision: CollisionSettings = field(default_factory=CollisionSettings)
     temporal: TemporalSettings = field(default_factory=TemporalSettings)
+    joint_targets: JointTargetSettings = field(default_factory=JointTargetSettings)
     least_squares: LeastSquaresSettings = field(default_factory=LeastSquaresSettings)
     swarm: SwarmSettings = field(default_factory=SwarmSettings)
     hybrid: HybridSettings = field(default_factory=HybridSettings)

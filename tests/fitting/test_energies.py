@@ -11,6 +11,8 @@ from handviz.fitting.energies import (
     DataToModel,
     DataToModelSettings,
     Energy,
+    JointTargets,
+    JointTargetSettings,
     ModelToData,
     ModelToDataSettings,
     Temporal,
@@ -150,3 +152,23 @@ def test_model_to_data_spares_what_the_segmentation_left_out(model):
     assert cost(with_scene, aside) > 1.0
     with pytest.raises(FitError, match="scene depth"):
         ImageEvidence.from_image(hand_only, cut, KINECT, scene=wall[:-1])
+
+
+def test_joint_targets_residuals_and_jacobian(model):
+    data = model_data(model)
+    joints = model.forward(BASE).joints
+    targets = {"I_tip": joints["I_tip"] + [3.0, -4.0, 12.0], "wrist": joints["wrist"]}
+    term = JointTargets(targets, JointTargetSettings(weight=0.5))
+    r = Energy(data, [term]).residuals(BASE[None])[0]
+    # weight x (joint - target) per coordinate, the joints in the order given
+    np.testing.assert_allclose(r, 0.5 * np.array([-3.0, 4.0, -12.0, 0.0, 0.0, 0.0]), atol=1e-9)
+    _check_jacobian(Energy(data, [term]), BASE + 2.0)
+
+
+def test_joint_targets_name_a_bad_joint_or_coordinate():
+    with pytest.raises(FitError, match="unknown joint 'I_nail'"):
+        JointTargets({"I_nail": (0, 0, 0)})
+    with pytest.raises(FitError, match="'I_tip' must be 3 numbers"):
+        JointTargets({"I_tip": (0, 0)})
+    with pytest.raises(FitError, match="'I_tip' has z = nan"):
+        JointTargets({"I_tip": (0, 0, float("nan"))})

@@ -7,13 +7,14 @@ import pytest
 
 from handviz.fitting import FitError, FitResult, FitSettings, Tracker, calibrate_scale, fit_frame
 from handviz.model.geometry import JOINT_NAMES
-from handviz.model.parameters import LOWER, PARAMETER_NAMES, UPPER
+from handviz.model.parameters import INDEX, LOWER, PARAMETER_NAMES, UPPER
 from tests.fitting.synthetic import KINECT, frame
 
 POSE = np.zeros(21)
 POSE[:3] = [20.0, -70.0, -620.0]
 POSE[3:6] = [15.0, 25.0, 20.0]
 POSE[[6, 8, 9, 11, 12, 14, 15, 17, 18, 19, 20]] = [20, 30, 20, 35, 15, 30, 25, 40, 30, 10, 45]
+INDEX_PIP_I = INDEX["pip_I"]
 
 
 def joint_error(model, result: FitResult, theta: np.ndarray) -> np.ndarray:
@@ -200,3 +201,49 @@ def test_arm_orientations_point_the_fingers_along_the_arm():
         # turned about the arm every 20 degrees: one lies near the truth (by 10 degrees, more
         # where the next one falls outside the ranges)
         assert np.degrees((rot * true_rot.inv()).magnitude()).min() <= 20.0
+
+
+def _finger_hidden(model, theta, segments=("I_middle", "I_distal")):
+    """The frame's points without those of ``segments`` (a finger the data says nothing of)."""
+    from handviz.model.jacobians import model_data
+
+    pts, _, _ = frame(model, theta)
+    prims = model_data(model.with_side("right")).primitives
+    right = pts if not model.is_left else pts * [-1, 1, 1] + [2 * theta[0], 0, 0]
+    frames = model.with_side("right").forward(theta).frame_array
+    _, nearest, _ = prims.nearest(right, prims.world_transforms(frames[None]))
+    return pts[~np.isin(np.array(prims.names)[nearest[0]], segments)]
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_a_joint_target_holds_a_finger_the_data_leaves_open(model, side):
+    hand = model.with_side(side)
+    truth = POSE.copy()
+    truth[INDEX_PIP_I] = 80.0  # the index curled, its last two phalanges without points
+    points = _finger_hidden(hand, truth)
+    start = truth.copy()
+    start[INDEX_PIP_I] = 0.0
+    tip = hand.forward(truth).joints["I_tip"]
+    free = fit_frame(points, hand, init=start)
+    held = fit_frame(points, hand, init=start, targets={"I_tip": tip})
+    i_tip = JOINT_NAMES.index("I_tip")
+    # without the target the fit leaves the index anywhere; with it, where it was put
+    assert np.linalg.norm(free.joints[i_tip] - tip) > 30.0
+    assert np.linalg.norm(held.joints[i_tip] - tip) < 10.0
+    assert held.side == side and inside(held.theta)
+
+
+def test_a_wrong_target_on_a_finger_the_data_sees_gives_way_to_the_data(model):
+    pts, _, _ = frame(model, POSE)
+    tip = model.forward(POSE).joints["M_tip"]
+    fit = fit_frame(pts, model, init=POSE, targets={"M_tip": tip + [0.0, 0.0, 20.0]})
+    # it moves less than a quarter of the way to the target
+    assert np.linalg.norm(fit.joints[JOINT_NAMES.index("M_tip")] - tip) < 5.0
+
+
+def test_joint_targets_need_a_start_and_name_their_problem(model):
+    pts, _, _ = frame(model, POSE)
+    with pytest.raises(FitError, match="need an initial pose"):
+        fit_frame(pts, model, targets={"I_tip": (0.0, 0.0, -500.0)})
+    with pytest.raises(FitError, match="unknown joint 'I_nail'"):
+        fit_frame(pts, model, init=POSE, targets={"I_nail": (0.0, 0.0, -500.0)})

@@ -10,13 +10,14 @@ of the squares of all of them (htrack's tracker/Energy pattern: one term a file,
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from handviz.fitting.energies.collision import Collision, CollisionSettings
 from handviz.fitting.energies.data_to_model import DataToModel, DataToModelSettings
+from handviz.fitting.energies.joint_targets import JointTargets, JointTargetSettings
 from handviz.fitting.energies.model_to_data import ModelToData, ModelToDataSettings
 from handviz.fitting.energies.temporal import Temporal, TemporalSettings
 from handviz.fitting.rows import Rows
@@ -34,6 +35,8 @@ __all__ = [
     "DataToModelSettings",
     "Energy",
     "EnergyTerm",
+    "JointTargetSettings",
+    "JointTargets",
     "ModelToData",
     "ModelToDataSettings",
     "Temporal",
@@ -96,9 +99,11 @@ def build_energy(
     before: np.ndarray | None = None,
     sample_stride: int = 1,
     wrist_cut: bool = True,
+    targets: Mapping[str, Sequence[float]] | None = None,
 ) -> Energy:
     """The energy of a frame: data-to-model, and each other term whose weight is not zero; the
-    temporal term with a ``previous`` pose (and ``before`` it). ``sample_stride`` thins the
+    temporal term with a ``previous`` pose (and ``before`` it); the joint-target term with
+    ``targets`` (joint name -> world mm, a right hand's). ``sample_stride`` thins the
     model-to-data samples. ``wrist_cut=False`` keeps forearm points: the global search must, or
     a wrong pose could hide the points it cannot explain behind its wrist."""
     data_term = settings.data_to_model
@@ -112,4 +117,6 @@ def build_energy(
     temporal = settings.temporal
     if previous is not None and (temporal.pose_weight > 0 or temporal.velocity_weight > 0):
         terms.append(Temporal(previous, before, temporal))
+    if targets and settings.joint_targets.weight > 0:
+        terms.append(JointTargets(targets, settings.joint_targets))
     return Energy(data, terms)
