@@ -20,6 +20,7 @@ from handviz.viewer.context import Panel, ViewerContext
 from handviz.viewer.export import ExportPanel
 from handviz.viewer.feeds import DEMO_DIR
 from handviz.viewer.fitting import FitPanel
+from handviz.viewer.handles import PlacedJoints
 from handviz.viewer.playback import PlaybackPanel
 from handviz.viewer.pose import PosePanel
 from handviz.viewer.scene import SceneDrawing
@@ -66,15 +67,19 @@ class ViewerApp:
             control_width="large", show_share_button=False, brand_color=(214, 120, 60)
         )
         self.server.gui.set_panel_label("handviz")
-        self.store = PoseStore()
+        self.store = PoseStore(side=self.model.side)
         self.scene = SceneDrawing(self.server, self.model)
         self.scene.show_pose(self.store.theta)
+        # the hand first: a new side's drawing, then each pose
+        self.store.on_side(lambda side: self.scene.set_model(self.model.with_side(side)))
         self.store.subscribe(lambda theta, source: self.scene.show_pose(theta))
         self.notices = Notices(self.server)
         self.session = Session(
             self.server, self.store, self.backends, self.notices, demo_dir, idle_without_tabs
         )
         self.player = self.session.player
+        placed = PlacedJoints()
+        self.store.subscribe(placed.pose_changed)
         self.context = ViewerContext(
             self.server,
             self.model,
@@ -83,6 +88,7 @@ class ViewerApp:
             self.session,
             self.backends,
             self.notices,
+            placed,
         )
         self.panels: dict[type[Panel], Panel] = {}
         tabs = self.server.gui.add_tab_group()

@@ -19,6 +19,7 @@ import numpy as np
 from handviz.depth.segmentation import HandSegment
 from handviz.fitting.observation import SegmentedDepth
 from handviz.pipeline import segmented_depth
+from handviz.pipeline.recording import truth_side
 from handviz.resources import resource_dir
 
 DEFAULT_MAX_POINTS = 20_000
@@ -61,6 +62,7 @@ class ViewFrame:
     theta_truth: np.ndarray | None  # ground truth of this frame, if the feed has it
     hand: HandSegment | None = None  # the hand cut out of it (None: the whole frame is shown)
     note: str = ""
+    truth_side: str = "right"  # the side of the hand the ground truth is of
 
     @property
     def no_hand(self) -> bool:
@@ -98,6 +100,11 @@ class RecordingFeed:
     def truth(self, i: int) -> np.ndarray | None:
         return None if self.theta is None else self.theta[i]
 
+    def truth_side(self, i: int) -> str:
+        """The side of frame ``i``'s hand, as the recording's meta says (right if it does not:
+        its ``side``, or each frame's in ``frames``)."""
+        return truth_side(self.recording, i)
+
     def close(self) -> None:
         close = getattr(self.recording, "close", None)
         if callable(close):
@@ -128,6 +135,10 @@ class LiveFeed:
         self._read = _reader(source)
         self._count = 0
         self._t0: float | None = None
+
+    def truth_side(self, i: int) -> str:
+        """A live source's hands are not known to be left: right."""
+        return "right"
 
     def read(self) -> tuple[int, float, Any]:
         try:

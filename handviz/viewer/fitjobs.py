@@ -8,7 +8,7 @@ its own (:class:`handviz.viewer.fitproc.ProcessFitRunner`); tests inject stand-i
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Literal, Protocol
 
@@ -21,7 +21,9 @@ from handviz.viewer.state import LatestWorker
 
 @dataclass(frozen=True)
 class FitJob:
-    """One fit to run: a frame's points (and segmented depth image) with an optional start."""
+    """One fit to run: a frame's points (and segmented depth image) with an optional start,
+    by a hand of ``side``; a "fit" from a start may keep some joints near ``targets`` (world
+    mm: "Refine from here")."""
 
     kind: Literal["fit", "track"]  # one frame on request, or every new frame while playing
     frame_index: int
@@ -32,6 +34,9 @@ class FitJob:
     track_id: int = 0
     #: the ground truth of the fitted frame, when the feed has it
     truth: np.ndarray | None = None
+    truth_side: str = "right"  # the side of the hand the ground truth is of
+    side: str = "right"  # the side of the hand fitted
+    targets: Mapping[str, np.ndarray] | None = None
 
 
 @dataclass(frozen=True)

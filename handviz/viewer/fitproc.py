@@ -7,8 +7,9 @@ between frames.
 
 The pipe: each message is a pickle behind its 8-byte length. The viewer sends the model's
 geometry (JSON text) first; the process warms up (:func:`warm_up`) and answers ``READY``. Then
-``(kind, points, depth, init, reset)`` per fit, where ``depth`` is None or a segmented depth
-image packed by :func:`pack_depth`; ``None`` ends it. The answer to a fit is
+``(kind, points, depth, init, reset, side, targets)`` per fit, where ``depth`` is None or a
+segmented depth image packed by :func:`pack_depth`, ``side`` the hand's and ``targets`` None or
+joint targets for a fit from ``init``; ``None`` ends it. The answer to a fit is
 ``(True, FitResult)`` or ``(False, message)``.
 """
 
@@ -107,15 +108,16 @@ def serve(stdin: BinaryIO, stdout: BinaryIO) -> None:
             return
         if message is None:
             return
-        kind, points, depth, init, reset = message
+        kind, points, depth, init, reset, side, targets = message
         depth = unpack_depth(depth)
+        hand = model.with_side(side)
         try:
             if kind == "track":
                 if tracker is None or reset:
-                    tracker = Tracker(model)
+                    tracker = Tracker(hand)
                 answer = (True, tracker.update(points, depth))
             else:
-                answer = (True, fit_frame(points, model, depth=depth, init=init))
+                answer = (True, fit_frame(points, hand, depth=depth, init=init, targets=targets))
         except Exception as exc:  # a frame that cannot be fitted: say why, keep serving
             answer = (False, str(exc) or type(exc).__name__)
         write_message(stdout, answer)
@@ -252,7 +254,8 @@ class ProcessFitRunner:
         with self._lock:
             self._in_flight = job
         try:
-            write_message(proc.popen.stdin, (job.kind, job.points, depth, job.init, reset))
+            message = (job.kind, job.points, depth, job.init, reset, job.side, job.targets)
+            write_message(proc.popen.stdin, message)
             ok, payload = read_message(proc.popen.stdout)
         except (EOFError, OSError, ValueError) as exc:  # ValueError: a pipe closed meanwhile
             proc.reported.wait(10.0)  # its watcher tells the viewer, naming the job it lost

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import viser
 
+from handviz.model import HandModel
 from handviz.model.fingers import FINGERTIPS, JOINT_NAMES
 from handviz.viewer.context import Panel, ViewerContext
 from handviz.viewer.feeds import Feed, ViewFrame
@@ -33,9 +34,10 @@ def status_text(job: FitJob, result: Any, wall_ms: float) -> str:
     median = getattr(result, "residual_median_mm", float("nan"))
     ms = getattr(result, "time_ms", wall_ms)
     conv = "converged" if getattr(result, "converged", False) else "not converged"
+    kept = f" · kept near where you put them: {', '.join(job.targets)}" if job.targets else ""
     return (
         f"{what} frame {job.frame_index}: residual mean **{mean:.2f} mm**, "
-        f"median {median:.2f} mm · {ms:.0f} ms · {conv} · {len(job.points):,} points"
+        f"median {median:.2f} mm · {ms:.0f} ms · {conv} · {len(job.points):,} points{kept}"
     )
 
 
@@ -46,6 +48,7 @@ class Fitted:
     frame_index: int
     truth: np.ndarray | None
     theta: np.ndarray
+    truth_side: str = "right"
 
 
 class TrackingStats:
@@ -103,7 +106,8 @@ class FitPanel(Panel):
     def __init__(self, ctx: ViewerContext):
         super().__init__(ctx)
         gui = ctx.gui
-        self._track_id = 0  # a new track starts with tracking switched on or a new source
+        #: a new track starts with tracking switched on, a new source or the other side
+        self._track_id = 0
         self._fitted: Fitted | None = None
         self.stats = TrackingStats()
         #: frames the playback was ahead of the last tracked frame when its fit came back
@@ -113,6 +117,14 @@ class FitPanel(Panel):
             "Start from the current pose",
             False,
             hint="Off: global search from nothing. On: refine the pose the sliders show",
+        )
+        self.refine = gui.add_button(
+            "Refine from here",
+            icon=viser.Icon.ADJUSTMENTS,
+            hint=(
+                "A local fit of the frame on screen from the pose shown; the joints you "
+                "dragged stay near where you put them unless the points say otherwise"
+            ),
         )
         self.track = gui.add_checkbox("Track while playing", False, hint="Fit every new frame")
         self.status = gui.add_markdown("No fit yet.")
@@ -124,10 +136,12 @@ class FitPanel(Panel):
         self.runner = ctx.backends.fit_runner(ctx.model, self._runner_event)
         self.worker = FitWorker(self.runner, self._fit_done, self._fit_failed)
         self.fit.on_click(lambda event: self.fit_current(event.client))
+        self.refine.on_click(lambda event: self.fit_current(event.client, refine=True))
         self.track.on_update(self._on_track_toggle)
         self.truth.on_update(lambda e: self._show_truth())
         ctx.session.on_frame(self._frame_shown)
         ctx.session.on_feed(self._feed_changed)
+        ctx.on_model(self._model_changed)
         ctx.store.subscribe(self._pose_changed)
         # the fitting process starts (and warms up) when the first tab opens, not before:
         # an idle server costs nothing
@@ -144,10 +158,12 @@ class FitPanel(Panel):
             pass  # the viewer is stopping
 
     # -- fitting ----------------------------------------------------------------------------
-    def fit_current(self, client: viser.ClientHandle | None = None) -> str:
+    def fit_current(self, client: viser.ClientHandle | None = None, refine: bool = False) -> str:
         """Fit the frame on screen in the worker: "started", "busy", "no frame" or "no points".
 
         A recording that plays pauses on that frame: the fit is seen against its own points.
+        ``refine``: a local fit from the pose shown, with the dragged joints as soft targets
+        where they are now ("Refine from here").
         """
         session = self.ctx.session
         frame = session.current
@@ -162,18 +178,39 @@ class FitPanel(Panel):
             return "busy"
         if self.ctx.player.playing:
             session.pause_at(frame)
-        init = self.ctx.store.theta if self.from_current.value else None
-        job = self._job("fit", frame, init)
+        theta = self.ctx.store.theta
+        init = theta if self.from_current.value or refine else None
+        targets = self.ctx.placed.targets(self.ctx.model, theta) if refine else None
+        job = self._job("fit", frame, init, targets)
         outcome = self.worker.submit(job)
         if outcome == "busy":
             self.status.content = "A fit is already running; wait for it to finish."
         else:
-            self.status.content = f"Fitting frame {frame.index} ({len(job.points):,} points)…"
+            kept = f", keeping {', '.join(targets)} near where you put them" if targets else ""
+            what = "Refining" if refine else "Fitting"
+            self.status.content = f"{what} frame {frame.index} ({len(job.points):,} points){kept}…"
         return outcome
 
-    def _job(self, kind: str, frame: ViewFrame, init: np.ndarray | None) -> FitJob:
+    def _job(
+        self,
+        kind: str,
+        frame: ViewFrame,
+        init: np.ndarray | None,
+        targets: dict[str, np.ndarray] | None = None,
+    ) -> FitJob:
         points, depth = frame.fit_input()
-        return FitJob(kind, frame.index, points, depth, init, self._track_id, frame.theta_truth)
+        return FitJob(
+            kind,
+            frame.index,
+            points,
+            depth,
+            init,
+            track_id=self._track_id,
+            truth=frame.theta_truth,
+            truth_side=frame.truth_side,
+            side=self.ctx.store.side,
+            targets=targets or None,
+        )
 
     def _on_track_toggle(self, event: viser.GuiEvent) -> None:
         self._track_id += 1
@@ -187,6 +224,9 @@ class FitPanel(Panel):
         self._track_id += 1
         self.stats.reset()
 
+    def _model_changed(self, model: HandModel) -> None:
+        self._track_id += 1  # the other hand: tracking starts again
+
     def _frame_shown(self, frame: ViewFrame) -> None:
         self._show_truth()
         if self.track.value and not frame.no_hand:
@@ -194,7 +234,7 @@ class FitPanel(Panel):
 
     def _fit_done(self, job: FitJob, result: Any, wall_ms: float) -> None:
         theta = result_theta(result)
-        self._fitted = Fitted(job.frame_index, job.truth, theta)
+        self._fitted = Fitted(job.frame_index, job.truth, theta, job.truth_side)
         self.ctx.store.set(theta, "fit")
         self.status.content = status_text(job, result, wall_ms)
         if job.kind == "track":
@@ -277,7 +317,7 @@ class FitPanel(Panel):
         frame = self.ctx.session.current
         truth = None if frame is None else frame.theta_truth
         show = truth is not None and self.truth.value
-        self.ctx.scene.show_ghost(truth if show else None)
+        self.ctx.scene.show_ghost(truth if show else None, frame.truth_side if show else "right")
         self._truth_text()
 
     def _truth_text(self) -> None:
@@ -285,9 +325,11 @@ class FitPanel(Panel):
         hand against the frame on screen's."""
         fitted, frame = self._fitted, self.ctx.session.current
         if fitted is not None:
-            index, truth, what = fitted.frame_index, fitted.truth, "Fitted pose"
+            index, truth, side = fitted.frame_index, fitted.truth, fitted.truth_side
+            what = "Fitted pose"
         elif frame is not None:
-            index, truth, what = frame.index, frame.theta_truth, "Pose"
+            index, truth, side = frame.index, frame.theta_truth, frame.truth_side
+            what = "Pose"
         else:
             return
         if truth is None:
@@ -295,7 +337,7 @@ class FitPanel(Panel):
             return
         model = self.ctx.model
         err = np.linalg.norm(
-            model.forward(truth, clamp=True).joint_array
+            model.with_side(side).forward(truth, clamp=True).joint_array
             - model.forward(self.ctx.store.theta).joint_array,
             axis=1,
         )

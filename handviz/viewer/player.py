@@ -224,7 +224,8 @@ class Player:
             self.index = index
         self.frames_shown += 1
         p = prepared
-        self._on_frame(ViewFrame(index, t, p.points, raw, truth, p.hand, p.note))
+        side = feed.truth_side(index)
+        self._on_frame(ViewFrame(index, t, p.points, raw, truth, p.hand, p.note, side))
 
 
 def _close_quietly(feed: Feed) -> None:

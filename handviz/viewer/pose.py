@@ -1,16 +1,20 @@
-"""The pose panel: 21 sliders in the seed's groups, derived DIPs, presets, pose files, /fk body.
+"""The pose panel: 21 sliders in the seed's groups, derived DIPs, presets, pose files, /fk body,
+undo and redo, the hand's side, and the handles on the hand.
 
 Every tab sees the same sliders (they are server-level GUI elements) and the same pose (the
 :class:`PoseStore`). A slider writes into the store; a change from anywhere else (a fit, a
-preset, a file) is written back into the sliders, which then see no change and stop. The groups
-start closed; clicking a part of the hand in the 3D view opens its finger's (the palm: the
-wrist's).
+preset, a file, a handle) is written back into the sliders, which then see no change and stop.
+The groups start closed; clicking a part of the hand in the 3D view opens its finger's (the
+palm: the wrist's). A slider's messages less than :data:`SLIDER_PAUSE_S` apart are one step of
+the undo history (one drag of the slider).
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 import threading
+import time
 from collections.abc import Mapping
 
 import numpy as np
@@ -27,12 +31,15 @@ from handviz.model.parameters import (
 )
 from handviz.model.presets import PRESETS, preset_theta
 from handviz.viewer.context import Panel, ViewerContext
+from handviz.viewer.handles import HANDLE_CHOICES, Handles
 from handviz.viewer.scene import segment_title
 
 #: Working range of the wrist position sliders (mm); the number boxes take any value.
 POSITION_RANGES = {"x": (-500.0, 500.0), "y": (-500.0, 500.0), "z": (-1500.0, 500.0)}
 ANGLE_STEP = 0.5
 POSITION_STEP = 1.0
+#: a slider's updates closer together than this (s) are one drag: one step of the history
+SLIDER_PAUSE_S = 1.0
 
 GROUP_TITLES = {
     "wrist position": "Wrist position (mm)",
@@ -93,8 +100,8 @@ class PosePanel(Panel):
     title = "Pose"
     help = (
         "The 21 pose parameters of the hand, in the seed's groups (degrees and mm); every tab "
-        "sees the same pose. **Try:** click a finger in the 3D view to open its sliders here, "
-        "or press *fist*."
+        "sees the same pose. **Try:** drag a fingertip's handle in the 3D view, then *Undo*; "
+        "click a finger to open its sliders here, or press *fist*."
     )
 
     def __init__(self, ctx: ViewerContext):
@@ -109,8 +116,26 @@ class PosePanel(Panel):
         for p in PARAMETERS:
             self._params.setdefault(p.group, []).append(p)
         gui = ctx.gui
+        self._gestures: dict[str, tuple[tuple, float]] = {}  # slider -> (its drag, last time)
+        self._gesture_count = itertools.count()
 
         with gui.add_folder("Pose tools", expand_by_default=True):
+            with gui.add_folder(None):
+                self.undo = gui.add_button(
+                    "Undo", icon=viser.Icon.ARROW_BACK_UP, disabled=True, hint="The last change"
+                )
+                self.redo = gui.add_button(
+                    "Redo", icon=viser.Icon.ARROW_FORWARD_UP, disabled=True, hint="Again"
+                )
+            self.undo.on_click(lambda event: self.store.undo())
+            self.redo.on_click(lambda event: self.store.redo())
+            self.side = gui.add_dropdown(
+                "Hand",
+                options=("right", "left"),
+                initial_value=self.store.side,
+                hint="A left hand is the right one's mirror image (the same parameters)",
+            )
+            self.side.on_update(self._on_side)
             self.presets = gui.add_button_group("Preset", options=list(PRESETS))
             self.presets.on_click(self._on_preset)
             self.reset = gui.add_button(
@@ -123,6 +148,29 @@ class PosePanel(Panel):
                 "Load pose (JSON)", mime_type="application/json", hint="A pose file or /fk body"
             )
             self.load.on_upload(self._on_load)
+
+        with gui.add_folder("Handles on the hand", expand_by_default=True):
+            gui.add_markdown(
+                "Drag a handle: the finger follows (the other fingers stay); the palm's rings "
+                "turn the hand. Then *Refine from here* in the Fit tab fits the frame from "
+                "your pose."
+            )
+            self.handle_choice = gui.add_dropdown(
+                "Handles",
+                options=list(HANDLE_CHOICES),
+                initial_value="fingertips and palm",
+                hint="Every joint: the MCP, PIP and DIP handles too",
+            )
+            self.move_hand = gui.add_checkbox(
+                "Move the hand too",
+                False,
+                hint="Where the finger alone cannot reach the handle, the palm follows",
+            )
+        self.handles = Handles(ctx)
+        self.handle_choice.on_update(lambda event: self.handles.show(event.target.value))
+        self.move_hand.on_update(
+            lambda event: setattr(self.handles, "move_hand", bool(event.target.value))
+        )
 
         for group in self._params:
             # a folder opens only when made: each sits in a frameless one, to be made again
@@ -142,6 +190,9 @@ class PosePanel(Panel):
 
         ctx.store.subscribe(self._on_pose)
         ctx.scene.hand.on_click(self._on_segment_click)
+
+    def close(self) -> None:
+        self.handles.close()
 
     # -- building -------------------------------------------------------------------------
     def _build_group(self, group: str, expanded: bool) -> None:
@@ -191,10 +242,22 @@ class PosePanel(Panel):
         def on_update(event: viser.GuiEvent, name: str = p.name) -> None:
             if event.client is None:
                 return  # set by the server from the store: nothing new
-            self.store.set_values({name: float(event.target.value)}, "slider")
+            value = float(event.target.value)
+            self.store.set_values({name: value}, "slider", gesture=self._slider_drag(name))
 
         slider.on_update(on_update)
         return slider
+
+    def _slider_drag(self, name: str) -> tuple:
+        """The drag a slider's update belongs to: the last one if it came less than
+        :data:`SLIDER_PAUSE_S` ago, else a new one."""
+        now = time.monotonic()
+        with self._lock:
+            drag, last = self._gestures.get(name, ((), -SLIDER_PAUSE_S))
+            if now - last >= SLIDER_PAUSE_S:
+                drag = ("slider", name, next(self._gesture_count))
+            self._gestures[name] = (drag, now)
+        return drag
 
     def open_group(self, group: str) -> None:
         """Open (expand) a group's folder in every tab: viser opens a folder only when it is
@@ -226,6 +289,12 @@ class PosePanel(Panel):
             for letter, box in self.dip_boxes.items():
                 box.value = round(float(dip_from_pip(theta[INDEX[f"pip_{letter}"]])), 3)
             self.body.value = pose_text(theta)
+            self.side.value = self.store.side
+            history = self.store.history
+            if self.undo.disabled != (history.undo_steps == 0):
+                self.undo.disabled = history.undo_steps == 0
+            if self.redo.disabled != (history.redo_steps == 0):
+                self.redo.disabled = history.redo_steps == 0
 
     # -- widgets -> store -----------------------------------------------------------------
     def _on_position_box(self, event: viser.GuiEvent) -> None:
@@ -236,6 +305,10 @@ class PosePanel(Panel):
             self.store.set_values({"x": x, "y": y, "z": z}, "position box")
         except ParameterError as exc:
             self.ctx.notify(event.client, "Position not applied", str(exc))
+
+    def _on_side(self, event: viser.GuiEvent) -> None:
+        if event.client is not None:
+            self.store.set_side(event.target.value)
 
     def _on_preset(self, event: viser.GuiEvent) -> None:
         self.store.set(preset_theta(event.target.value, self.store.theta), "preset")

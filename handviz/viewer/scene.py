@@ -120,6 +120,7 @@ class HandDrawing:
         wireframe: bool = False,
     ):
         self.name = name
+        self.side = model.side
         prims = model.primitives()
         self._groups = []
         unit = {
@@ -131,7 +132,6 @@ class HandDrawing:
         for kind in ("box", "cylinder"):
             idx = [i for i, p in enumerate(prims) if p.kind == kind]
             segs = np.array([SEGMENT_NAMES.index(prims[i].segment) for i in idx])
-            rest = np.stack([prims[i].rest_transform for i in idx])
             if kind == "cylinder":
                 scales = np.array([(p.dimensions[0],) * 2 + (p.dimensions[1],) for p in prims])
                 scales = scales[idx]
@@ -156,7 +156,17 @@ class HandDrawing:
                 flat_shading=kind == "box" and not wireframe,
                 visible=visible,
             )
-            self._groups.append((handle, segs, rest))
+            self._groups.append((handle, segs, np.stack([prims[i].rest_transform for i in idx])))
+
+    def set_model(self, model: HandModel) -> None:
+        """Draw the hand of ``model`` from the next :meth:`update` (a left hand's primitives sit
+        mirrored in their segments)."""
+        prims = model.primitives()
+        for k, kind in enumerate(("box", "cylinder")):
+            handle, segs, _ = self._groups[k]
+            rest = np.stack([p.rest_transform for p in prims if p.kind == kind])
+            self._groups[k] = (handle, segs, rest)
+        self.side = model.side
 
     def on_click(self, callback: Callable[[str, viser.SceneNodePointerEvent], None]) -> None:
         """``callback(segment name, event)`` when a tab clicks a part of this hand."""
@@ -343,13 +353,23 @@ class SceneDrawing:
                     self._update_labels()
             self.server.flush()
 
-    def show_ghost(self, theta: np.ndarray | None) -> None:
+    def set_model(self, model: HandModel) -> None:
+        """Draw the hand as ``model``'s (the other side) from the next :meth:`show_pose`."""
+        with self.lock:
+            self.model = model
+            self.hand.set_model(model)
+
+    def show_ghost(self, theta: np.ndarray | None, side: str = "right") -> None:
+        """The ground truth ``theta`` (None hides it) as a hand of ``side``."""
         with self.lock:
             with self.server.atomic():
                 if theta is None:
                     self.ghost.visible = False
                 else:
-                    self.ghost.update(self.model.forward(theta, clamp=True).frame_array)
+                    model = self.model.with_side(side)
+                    if self.ghost.side != side:
+                        self.ghost.set_model(model)
+                    self.ghost.update(model.forward(theta, clamp=True).frame_array)
                     self.ghost.visible = True
             self.server.flush()
 

@@ -1,8 +1,18 @@
-"""The one pose every tab sees, and a latest-wins background runner.
+"""The one pose every tab sees, its undo history, and a latest-wins background runner.
 
 Browser callbacks run on viser's thread pool and can overlap, so the pose lives behind a lock.
 Listeners run in the thread that changed the pose, outside that lock, in registration order,
 one change at a time.
+
+The history (:class:`History`): every change of the pose or the side is one step of one undo
+history that all tabs share, unless the writer says otherwise:
+
+- ``step=False``: not a step (an animation playing, the viewer placing the hand on a new
+  recording). Undo then goes back to the state before the last step; redo comes back to the
+  state undo left.
+- ``gesture=key``: a change that continues the step of the change before it if that one had
+  the same key (one drag of a slider, one drag of a handle: many messages, one step). A change
+  with another key or none, and any undo or redo, ends the gesture.
 """
 
 from __future__ import annotations
@@ -10,29 +20,93 @@ from __future__ import annotations
 import threading
 import time
 import traceback
-from collections.abc import Callable, Mapping, Sequence
+from collections import deque
+from collections.abc import Callable, Hashable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from handviz.model.hand import SIDES
 from handviz.model.parameters import INDEX, PARAMETER_NAMES, prepare_theta
 
 Listener = Callable[[np.ndarray, str], None]
+SideListener = Callable[[str], None]
+#: steps the history keeps (each 21 numbers and a side)
+HISTORY_STEPS = 1000
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """What one step of the history gives back: the 21 values and the hand's side."""
+
+    theta: np.ndarray
+    side: str
+
+
+class History:
+    """Undo and redo stacks of snapshots; each step keeps the state before it."""
+
+    def __init__(self, limit: int = HISTORY_STEPS):
+        self._undo: deque[Snapshot] = deque(maxlen=limit)
+        self._redo: list[Snapshot] = []
+        self._gesture: Hashable | None = None
+
+    @property
+    def undo_steps(self) -> int:
+        return len(self._undo)
+
+    @property
+    def redo_steps(self) -> int:
+        return len(self._redo)
+
+    def record(self, before: Snapshot, gesture: Hashable | None) -> None:
+        """A change from ``before``: a new step, unless it continues the open gesture."""
+        if gesture is not None and gesture == self._gesture:
+            return
+        self._undo.append(before)
+        self._redo.clear()
+        self._gesture = gesture
+
+    def undo(self, current: Snapshot) -> Snapshot | None:
+        """The state before the last step (``current`` goes onto the redo stack), or None."""
+        self._gesture = None
+        if not self._undo:
+            return None
+        self._redo.append(current)
+        return self._undo.pop()
+
+    def redo(self, current: Snapshot) -> Snapshot | None:
+        """The state the last undo left, or None."""
+        self._gesture = None
+        if not self._redo:
+            return None
+        self._undo.append(current)
+        return self._redo.pop()
 
 
 class PoseStore:
-    """The shared 21-vector (seed order, degrees and mm) with change listeners.
+    """The shared 21-vector (seed order, degrees and mm) and the hand's side, with change
+    listeners and one undo history (see the module's docstring).
 
-    ``source`` names who changed it ("slider", "fit", "preset", "file", ...): listeners use it,
-    e.g. the sliders do not echo a change that came from themselves.
+    ``source`` names who changed it ("slider", "fit", "preset", "file", "undo", "side", ...):
+    listeners use it, e.g. the sliders do not echo a change that came from themselves.
     """
 
-    def __init__(self, theta: Mapping[str, float] | Sequence[float] | np.ndarray | None = None):
+    def __init__(
+        self,
+        theta: Mapping[str, float] | Sequence[float] | np.ndarray | None = None,
+        side: str = "right",
+        history_steps: int = HISTORY_STEPS,
+    ):
         self._lock = threading.RLock()
         self._notify_lock = threading.RLock()  # a listener may change the pose again
         self._theta = np.zeros(len(PARAMETER_NAMES))
+        self._side = _checked_side(side)
         self._version = 0
         self._listeners: list[Listener] = []
+        self._side_listeners: list[SideListener] = []
+        self.history = History(history_steps)
         if theta is not None:
             self._theta, _ = prepare_theta(theta)
 
@@ -40,6 +114,11 @@ class PoseStore:
     def theta(self) -> np.ndarray:
         with self._lock:
             return self._theta.copy()
+
+    @property
+    def side(self) -> str:
+        """The hand's side: "right" or "left" (a left hand is the right one's mirror image)."""
+        return self._side
 
     @property
     def version(self) -> int:
@@ -51,25 +130,39 @@ class PoseStore:
             return float(self._theta[INDEX[name]])
 
     def subscribe(self, listener: Listener) -> None:
+        """``listener(theta, source)`` after every change (of the side too)."""
         self._listeners.append(listener)
 
+    def on_side(self, listener: SideListener) -> None:
+        """``listener(side)`` when the side changes, before the pose's listeners hear of it."""
+        self._side_listeners.append(listener)
+
     def set(
-        self, theta: Mapping[str, float] | Sequence[float] | np.ndarray, source: str = "api"
+        self,
+        theta: Mapping[str, float] | Sequence[float] | np.ndarray,
+        source: str = "api",
+        *,
+        gesture: Hashable | None = None,
+        step: bool = True,
     ) -> bool:
         """Replace the pose (checked against the ranges: ParameterError names a bad value).
 
+        ``gesture`` and ``step``: how the change enters the history (module docstring).
         Returns whether anything changed.
         """
         arr, _ = prepare_theta(theta)
         with self._lock:
-            if np.array_equal(arr, self._theta):
-                return False
-            self._theta = arr
-            self._version += 1
-        self._notify(source)
-        return True
+            told = self._apply(arr, None, gesture, step)
+        return self._tell(told, source)
 
-    def set_values(self, values: Mapping[str, float], source: str = "api") -> bool:
+    def set_values(
+        self,
+        values: Mapping[str, float],
+        source: str = "api",
+        *,
+        gesture: Hashable | None = None,
+        step: bool = True,
+    ) -> bool:
         """Change some parameters, keep the others (at once: writers of other parameters in
         other threads never undo the change)."""
         with self._lock:
@@ -79,23 +172,81 @@ class PoseStore:
                     raise KeyError(f"unknown parameter {name!r}")
                 arr[INDEX[name]] = float(v)
             arr, _ = prepare_theta(arr)
-            if np.array_equal(arr, self._theta):
-                return False
-            self._theta = arr
-            self._version += 1
-        self._notify(source)
+            told = self._apply(arr, None, gesture, step)
+        return self._tell(told, source)
+
+    def set_side(self, side: str, source: str = "side") -> bool:
+        """Draw, fit and solve for a right or a left hand from now on (one step); the pose's
+        values stay. Returns whether it changed."""
+        side = _checked_side(side)
+        with self._lock:
+            told = self._apply(None, side, None, True)
+        return self._tell(told, source)
+
+    def undo(self) -> bool:
+        """Go back one step (exactly the values before it); False if there is none."""
+        return self._travel(self.history.undo, "undo")
+
+    def redo(self) -> bool:
+        """Go forward again after an undo; False if there is nothing to redo."""
+        return self._travel(self.history.redo, "redo")
+
+    def _travel(self, move: Callable[[Snapshot], Snapshot | None], source: str) -> bool:
+        with self._lock:
+            target = move(Snapshot(self._theta.copy(), self._side))
+            told = None
+            if target is not None:
+                told = target.side != self._side
+                self._theta, self._side = target.theta.copy(), target.side
+                self._version += 1
+        return self._tell(told, source)
+
+    def _apply(
+        self, theta: np.ndarray | None, side: str | None, gesture: Hashable | None, step: bool
+    ) -> bool | None:
+        """Make the change (with the lock held): None if nothing changed, else whether the
+        side did."""
+        theta = self._theta if theta is None else theta
+        side = self._side if side is None else side
+        side_changed = side != self._side
+        if not side_changed and np.array_equal(theta, self._theta):
+            return None
+        if step:
+            self.history.record(Snapshot(self._theta.copy(), self._side), gesture)
+        self._theta, self._side = theta, side
+        self._version += 1
+        return side_changed
+
+    def _tell(self, side_changed: bool | None, source: str) -> bool:
+        if side_changed is None:
+            return False
+        self._notify(source, side_changed)
         return True
 
-    def _notify(self, source: str) -> None:
+    def _notify(self, source: str, side_changed: bool) -> None:
         # one change told at a time, and with the pose as it is now: when two threads change
         # it at once, the last listeners hear of is the last change
         with self._notify_lock:
-            theta = self.theta
+            with self._lock:
+                theta, side = self._theta.copy(), self._side
+            if side_changed:
+                for side_listener in self._side_listeners:
+                    _call(side_listener, side)
             for listener in self._listeners:
-                try:
-                    listener(theta.copy(), source)
-                except Exception:  # one broken view must not stop the others
-                    traceback.print_exc()
+                _call(listener, theta.copy(), source)
+
+
+def _call(listener: Callable, *args: Any) -> None:
+    try:
+        listener(*args)
+    except Exception:  # one broken view must not stop the others
+        traceback.print_exc()
+
+
+def _checked_side(side: str) -> str:
+    if side not in SIDES:
+        raise ValueError(f"side must be 'right' or 'left', got {side!r}")
+    return side
 
 
 class LatestWorker:

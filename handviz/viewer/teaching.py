@@ -228,7 +228,7 @@ class TeachPanel(Panel):
 
     def __init__(self, ctx: ViewerContext):
         super().__init__(ctx)
-        self.server, self.model, self.store = ctx.server, ctx.model, ctx.store
+        self.server, self.store = ctx.server, ctx.store
         gui = ctx.gui
         # browser callbacks and the pose runner may call in at once
         self._lock = threading.RLock()
@@ -278,10 +278,27 @@ class TeachPanel(Panel):
         self._build_segment_nodes()
         self.refresh()
         self.runner = LatestWorker(lambda _: self.refresh(), "handviz-teaching")
+        ctx.on_model(self._model_changed)
         ctx.store.subscribe(lambda theta, source: self.runner.submit())
 
     def close(self) -> None:
         self.runner.stop()
+
+    @property
+    def model(self) -> HandModel:
+        """The hand taught: the one shown (a left hand's chain has its two mirrors)."""
+        return self.ctx.model
+
+    def _model_changed(self, model: HandModel) -> None:
+        with self._lock:
+            self.rest_hand.set_model(model)
+            self._rest_frames = model.forward(np.zeros(N_PARAMETERS)).frame_array
+            point, self._points = self._point_name, segment_points(model, self._segment)
+            self._point_name = point if point in self._points else next(iter(self._points))
+            self.step.max = len(model.chain(self._segment, self.store.theta))
+            self.step.value = min(self.step.value, self.step.max)
+            self._build_segment_nodes()
+        self.runner.submit()
 
     # -- state ------------------------------------------------------------------------------
     @property

@@ -105,6 +105,7 @@ class ViewPanel(Panel):
         self.joint_labels.on_update(lambda e: scene.set_labels_visible(e.target.value))
         session.on_feed(self._feed_changed)
         session.on_frame(self._draw_frame)
+        ctx.on_model(self._model_changed)
         ctx.store.subscribe(self._pose_changed)
         ctx.server.on_client_connect(self._frame_tab)
 
@@ -155,6 +156,9 @@ class ViewPanel(Panel):
             f"median |distance| **{np.median(np.abs(d)):.1f} mm** over {len(d):,} points"
         )
         return distance_colours(d, float(self.scale.value))
+
+    def _model_changed(self, model: HandModel) -> None:
+        self._distance = DistanceField(model)  # a left hand's surface is mirrored
 
     def _pose_changed(self, theta: np.ndarray, source: str) -> None:
         if self.ctx.session.current is not None:

@@ -160,6 +160,28 @@ class Probe:
         """Press a button."""
         return self._send(_messages.GuiUpdateMessage(self.uuid_of(label), {"value": True}))
 
+    def drag(
+        self,
+        node: str,
+        positions,
+        wxyzs=None,
+        interval: float = 0.05,
+    ) -> list[float]:
+        """Drag a transform control (scene node ``node``) as a tab does: a start, an update
+        per position (and orientation, scalar first; unturned if not given) ``interval`` s
+        apart (a tab sends 20 a second), an end. Returns the updates' send times."""
+        sent = []
+        self._send(_messages.TransformControlsDragStartMessage(node))
+        for k, position in enumerate(positions):
+            wxyz = (1.0, 0.0, 0.0, 0.0) if wxyzs is None else wxyzs[k]
+            update = _messages.TransformControlsUpdateMessage(
+                node, tuple(float(v) for v in wxyz), tuple(float(v) for v in position)
+            )
+            sent.append(self._send(update))
+            time.sleep(interval)
+        self._send(_messages.TransformControlsDragEndMessage(node))
+        return sent
+
     def _send(self, message) -> float:
         data = msgspec.msgpack.encode(message.as_serializable_dict())
         t = time.perf_counter()

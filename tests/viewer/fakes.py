@@ -188,11 +188,16 @@ class InlineFitRunner:
         self.starts += 1
 
     def __call__(self, job: FitJob) -> Any:
+        model = self._model.with_side(job.side)
         if job.kind == "track" and self._tracker_factory is not None:
             if self._continuity.reset_for(job) or self._tracker is None:
-                self._tracker = self._tracker_factory(self._model)
+                self._tracker = self._tracker_factory(model)
             return self._tracker.update(job.points, job.depth)
-        return self._fit_frame(job.points, self._model, depth=job.depth, init=job.init)
+        if job.targets:
+            return self._fit_frame(
+                job.points, model, depth=job.depth, init=job.init, targets=job.targets
+            )
+        return self._fit_frame(job.points, model, depth=job.depth, init=job.init)
 
     def close(self) -> None:
         pass

@@ -57,3 +57,85 @@ def test_latest_worker_skips_stale_requests_and_runs_the_newest():
     assert runner.idle(5)
     runner.stop()
     assert done == [0, 49]
+
+
+def _pose(k: float) -> np.ndarray:
+    theta = np.zeros(21)
+    theta[:3] = (k, -2.0 * k, -500.0 + k / 3.0)  # thirds: no value that rounds to itself
+    theta[INDEX["pip_I"]] = (k * 7.3) % 120.0
+    return theta
+
+
+def test_every_change_is_a_step_and_undo_gives_back_the_exact_values():
+    store = PoseStore()
+    poses = [_pose(k + 0.1) for k in range(250)]
+    for theta in poses:
+        assert store.set(theta, "test")
+    assert store.history.undo_steps == 250
+    assert not store.set(poses[-1], "test")  # no change, no step
+    assert store.history.undo_steps == 250
+    for theta in reversed(poses[:-1]):  # 249 steps back, each exactly the pose before
+        assert store.undo()
+        np.testing.assert_array_equal(store.theta, theta)
+    assert store.undo()
+    np.testing.assert_array_equal(store.theta, np.zeros(21))
+    assert not store.undo()  # nothing left
+    for theta in poses[:3]:
+        assert store.redo()
+        np.testing.assert_array_equal(store.theta, theta)
+    store.set_values({"pip_M": 12.0}, "slider")  # a new step forgets what could be redone
+    assert not store.redo() and store.history.redo_steps == 0
+
+
+def test_a_gesture_is_one_step_and_playing_is_none():
+    store = PoseStore()
+    heard = []
+    store.subscribe(lambda theta, source: heard.append(source))
+    store.set_values({"pip_I": 10.0}, "slider")
+    before = store.theta
+    for v in (20.0, 30.0, 40.0):  # one drag of a slider: three messages
+        store.set_values({"pip_I": v}, "slider", gesture=("slider", "pip_I", 1))
+    assert store.history.undo_steps == 2
+    for v in (50.0, 60.0):  # playing an animation: not a step
+        store.set_values({"pip_I": v}, "player", step=False)
+    assert store.history.undo_steps == 2
+    # the same key again, after another change: a new step
+    store.set_values({"pip_M": 5.0}, "slider")
+    store.set_values({"pip_I": 70.0}, "slider", gesture=("slider", "pip_I", 1))
+    assert store.history.undo_steps == 4
+    store.undo()
+    store.undo()
+    assert store.undo()  # the whole drag at once: back before its first message
+    np.testing.assert_array_equal(store.theta, before)
+    assert store.redo()  # redo comes back to where undo left: after the drag and the play ...
+    assert store.value("pip_I") == 60.0
+    assert store.redo() and store.redo()  # ... then the slider and the last drag
+    assert store.value("pip_I") == 70.0 and store.value("pip_M") == 5.0
+    assert heard.count("undo") == 3 and heard.count("redo") == 3
+
+
+def test_undo_after_a_change_that_was_not_a_step_goes_back_past_it():
+    store = PoseStore()
+    store.set_values({"pip_I": 10.0}, "slider")
+    store.set_values({"pip_I": 90.0}, "player", step=False)
+    assert store.undo()
+    assert store.value("pip_I") == 0.0
+    assert store.redo()
+    assert store.value("pip_I") == 90.0  # where undo left
+
+
+def test_the_side_is_a_step_and_its_listeners_hear_first():
+    store = PoseStore()
+    heard = []
+    store.on_side(lambda side: heard.append(("side", side)))
+    store.subscribe(lambda theta, source: heard.append((source, store.side)))
+    store.set_values({"pip_I": 30.0}, "slider")
+    assert store.set_side("left") and store.side == "left"
+    assert not store.set_side("left")
+    assert heard == [("slider", "right"), ("side", "left"), ("side", "left")]
+    heard.clear()
+    assert store.undo()
+    assert store.side == "right" and store.value("pip_I") == 30.0
+    assert heard == [("side", "right"), ("undo", "right")]
+    with pytest.raises(ValueError, match="'middle'"):
+        store.set_side("middle")
