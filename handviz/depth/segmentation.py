@@ -271,45 +271,7 @@ class _Coarse:
         self.mm_per_px = d * np.float32(s / f)  # the coarse pixel pitch at each depth
         self.body = body = self._body(lab, d, s * 2, f, p)
         limbs = surf & ~body
-        # the forest's classes of the limb pixels (0 elsewhere), and its hand and arm shares:
-        # asked at every other limb pixel (a checkerboard), each pixel then takes the mean of
-        # the asked ones in its 3 x 3 neighbourhood, so single pixels the forest got wrong
-        # (noise on a real palm) do not make holes either
-        asked = limbs.copy()
-        pieces, n = ndi.label(limbs, structure=_CROSS)
-        if n:  # only the limbs that could hold a hand (a limb's pieces join in pieces of hands)
-            pitch = d * np.float32(s / f)
-            area = np.bincount(pieces.ravel(), weights=(pitch * pitch).ravel(), minlength=n + 1)
-            asked &= (area >= 0.5 * p.min_hand_area_mm2)[pieces]
-        if p.classify_checkerboard:
-            asked &= (np.add.outer(np.arange(d.shape[0]), np.arange(d.shape[1])) % 2) == 0
-        rows, cols = np.nonzero(asked)
-        shares = np.zeros(d.shape + (5,), dtype=np.float32)
-        if len(rows):
-            shares[rows, cols] = pixel_forest().predict(d, rows, cols, intr.fx / s, intr.fy / s)
-        weight = ndi.uniform_filter(asked.astype(np.float32), size=3, mode="constant")
-        shares = ndi.uniform_filter(shares, size=(3, 3, 1), mode="constant")
-        shares /= np.maximum(weight, 1e-6)[..., None]
-        self.cls = np.where(limbs, shares.argmax(axis=-1), 0).astype(np.uint8)
-        self.hand_share, self.arm_share = shares[..., HAND], shares[..., ARM]
-        # objects and bodies the forest saw are not limbs (a held bottle, a bowl, a head): the
-        # pieces of them of some size (a few pixels of one inside a palm are noise)
-        other = (self.cls == OBJECT) | (self.cls == BODY)
-        pieces, n = ndi.label(other, structure=_SQUARE)
-        if n:
-            pitch = d * np.float32(s / f)
-            area = np.bincount(pieces.ravel(), weights=(pitch * pitch).ravel(), minlength=n + 1)
-            # ... and that the forest is sure of (a real palm, flat as a box, can look a
-            # little like one to it)
-            sure = np.maximum(shares[..., OBJECT], shares[..., BODY]).ravel()
-            count = np.maximum(np.bincount(pieces.ravel(), minlength=n + 1), 1)
-            mean = np.bincount(pieces.ravel(), weights=sure, minlength=n + 1) / count
-            big = (area >= p.min_other_area_mm2) & (mean >= p.min_other_share)
-            big[0] = False
-            other = big[pieces]
-        noise = ((self.cls == OBJECT) | (self.cls == BODY)) & ~other
-        # ... they take their next likeliest class: background, hand or arm
-        self.cls[noise] = shares[noise][:, : OBJECT - 1].argmax(axis=-1)
+        other = self._classify(limbs, intr, p)
         self.limb_mask = limbs & ~other
         self.limbs, self.n_limbs = ndi.label(self.limb_mask, structure=_CROSS)
         # where a limb joins a body of the same surface, and where it leaves the image
@@ -327,6 +289,67 @@ class _Coarse:
             self.limbs.ravel(), weights=(pitch * pitch).ravel(), minlength=self.n_limbs + 1
         )
         self.limb_slices = ndi.find_objects(self.limbs)
+
+    def _classify(self, limbs: np.ndarray, intr: Intrinsics, p) -> np.ndarray:
+        """The forest's classes of the limb pixels (``cls``, 0 elsewhere) and its hand and arm
+        shares; returns the pixels of the objects and bodies it saw among the limbs (a held
+        bottle, a bowl, a head), which are not limbs.
+
+        Only the limbs that could hold a hand are read, in the window around them, at every
+        other pixel (a checkerboard); each pixel then takes the mean of the read ones in its
+        3 x 3 neighbourhood, so that single pixels the forest got wrong (noise on a real palm)
+        make no holes either."""
+        d, s = self.d, self.s
+        pitch2 = self.mm_per_px * self.mm_per_px
+        self.cls = np.zeros(d.shape, dtype=np.uint8)
+        self.hand_share = np.zeros(d.shape, dtype=np.float32)
+        self.arm_share = np.zeros(d.shape, dtype=np.float32)
+        pieces, n = ndi.label(limbs, structure=_CROSS)
+        area = np.bincount(pieces.ravel(), weights=pitch2.ravel(), minlength=n + 1)
+        asked = limbs & (area >= 0.5 * p.min_hand_area_mm2)[pieces]
+        if not asked.any():
+            return np.zeros(d.shape, dtype=bool)
+        rows, cols = np.nonzero(asked)
+        h, w = d.shape
+        win = (slice(max(rows.min() - 1, 0), min(rows.max() + 2, h)),
+               slice(max(cols.min() - 1, 0), min(cols.max() + 2, w)))  # fmt: skip
+        asked, limbs_w = asked[win], limbs[win]
+        if p.classify_checkerboard:
+            grid = np.add.outer(np.arange(win[0].start, win[0].stop), np.arange(win[1].start,
+                                win[1].stop)) % 2 == 0  # fmt: skip
+            asked &= grid
+        rows, cols = np.nonzero(asked)
+        shares = np.zeros(asked.shape + (5,), dtype=np.float32)
+        forest = pixel_forest()
+        shares[rows, cols] = forest.predict(
+            d, rows + win[0].start, cols + win[1].start, intr.fx / s, intr.fy / s
+        )
+        weight = ndi.uniform_filter(asked.astype(np.float32), size=3, mode="constant")
+        shares = ndi.uniform_filter(shares, size=(3, 3, 1), mode="constant")
+        shares /= np.maximum(weight, 1e-6)[..., None]
+        cls = np.where(limbs_w, shares.argmax(axis=-1), 0).astype(np.uint8)
+        # objects and bodies leave the limbs in pieces of some size that the forest is sure
+        # of (a few pixels of one inside a palm are noise; a real palm, flat as a box, can
+        # look a little like one to it)
+        other = (cls == OBJECT) | (cls == BODY)
+        pieces, n = ndi.label(other, structure=_SQUARE)
+        if n:
+            area = np.bincount(pieces.ravel(), weights=pitch2[win].ravel(), minlength=n + 1)
+            sure = np.maximum(shares[..., OBJECT], shares[..., BODY]).ravel()
+            count = np.maximum(np.bincount(pieces.ravel(), minlength=n + 1), 1)
+            mean = np.bincount(pieces.ravel(), weights=sure, minlength=n + 1) / count
+            big = (area >= p.min_other_area_mm2) & (mean >= p.min_other_share)
+            big[0] = False
+            noise = other & ~big[pieces]
+            other = big[pieces]
+            # ... the rest take their next likeliest class: background, hand or arm
+            cls[noise] = shares[noise][:, : OBJECT - 1].argmax(axis=-1)
+        self.cls[win] = cls
+        self.hand_share[win] = shares[..., HAND]
+        self.arm_share[win] = shares[..., ARM]
+        out = np.zeros(d.shape, dtype=bool)
+        out[win] = other
+        return out
 
     @staticmethod
     def _body(lab: np.ndarray, d: np.ndarray, s2: int, f: float, p) -> np.ndarray:
