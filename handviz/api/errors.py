@@ -86,8 +86,10 @@ def _loc_text(loc: tuple) -> str:
     return ".".join(str(part) for part in loc) or "body"
 
 
-#: Error types raised by our own schema validators that are also the answer's stable code.
-_OWN_CODES = {"unknown_preset"}
+#: Error types raised by our own schema validators (:mod:`handviz.api.schemas`) that are also the
+#: answer's stable code; the fields of their context that the answer carries.
+_OWN_CODES = {"unknown_preset", "invalid_side"}
+_CONTEXT_FIELDS = ("joint", "parameter")
 
 
 def _short(text: str) -> str:
@@ -97,7 +99,7 @@ def _short(text: str) -> str:
 def validation_error(exc: ValidationError) -> ApiError:
     """A pydantic error as 400 (not JSON at all) or 422 (JSON of the wrong shape, or one of
     :data:`_OWN_CODES`, e.g. an unknown preset)."""
-    items = exc.errors(include_url=False, include_input=False, include_context=False)
+    items = exc.errors(include_url=False, include_input=False)
     if any(e["type"] == "json_invalid" for e in items):
         msg = next(e["msg"] for e in items if e["type"] == "json_invalid")
         return ApiError(400, "invalid_json", f"the body is not valid JSON: {msg}")
@@ -108,8 +110,12 @@ def validation_error(exc: ValidationError) -> ApiError:
     ]  # fmt: skip
     words = "; ".join(f"{_loc_text(e['loc'])}: {e['msg']}" for e in items[:3])
     more = f" (and {len(items) - 3} more)" if len(items) > 3 else ""
-    code = items[0]["type"] if items[0]["type"] in _OWN_CODES else "invalid_request"
-    return ApiError(422, code, f"{words}{more}", errors=errors)
+    first = items[0]
+    if first["type"] not in _OWN_CODES:
+        return ApiError(422, "invalid_request", f"{words}{more}", errors=errors)
+    context = first.get("ctx", {})
+    named = {k: str(context[k]) for k in _CONTEXT_FIELDS if k in context}
+    return ApiError(422, first["type"], f"{words}{more}", errors=errors, **named)
 
 
 _STATUS_CODES = {404: "not_found", 405: "method_not_allowed"}

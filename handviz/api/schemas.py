@@ -24,6 +24,7 @@ from pydantic_core import PydanticCustomError
 
 from handviz.model import PARAMETERS, HandGeometry
 from handviz.model.geometry import JOINT_NAMES, SEGMENT_NAMES
+from handviz.model.hand import SIDES
 from handviz.model.mesh import MESH_FORMATS
 from handviz.model.parameters import N_PARAMETERS, PARAMETER_NAMES, ParameterError
 from handviz.model.presets import PRESETS, preset_name
@@ -100,19 +101,55 @@ _SCALE_DOC = (
     "uniform scale of the hand (1 = hand length 190 mm); replaces the scale of `geometry` "
     "when both are given"
 )
+LEFT_HAND = (
+    "a left hand (side 'left') is the mirror image of the right hand in the same pose, in the "
+    "plane through the wrist perpendicular to world x (x -> 2 theta.x - x): the same "
+    "parameters, names, ranges and anatomical meanings (flexion closes the fist, abduction "
+    "spreads the fingers); its rest pose has the thumb at -x"
+)
+_SIDE_DOC = f"right or left hand (default: the service's hand, a right one); {LEFT_HAND}"
+
+
+def side_problem(value: object) -> str | None:
+    """Why ``value`` is not a hand's side, or None if it is one."""
+    if isinstance(value, str) and value in SIDES:
+        return None
+    shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:40] + "..."
+    return f"side must be 'right' or 'left', got {shown}"
+
+
+def _side(value: Any) -> str:
+    why = side_problem(value)
+    if why is not None:
+        raise PydanticCustomError("invalid_side", "{why}", {"why": why})
+    return value
+
+
+#: A hand's side in a request: "right" or "left".
+Side = Annotated[
+    str,
+    PlainValidator(_side),
+    WithJsonSchema({"type": "string", "enum": list(SIDES), "description": _SIDE_DOC}),
+]
 
 
 class HandOptions(BaseModel):
-    """What every pose request may say about the hand: clamping, another geometry, a scale."""
+    """What every request may say about the hand: another geometry, a scale, its side."""
 
     # strict: "clamp": "yes" or "scale": "1.2" are mistakes to report, not to guess at
     model_config = ConfigDict(extra="forbid", strict=True)
-    clamp: bool = Field(False, description="clamp values into their ranges instead of an error")
     geometry: HandGeometry | None = Field(None, description=_GEOMETRY_DOC)
     scale: Scale | None = Field(None, description=_SCALE_DOC)
+    side: Side | None = Field(None, description=_SIDE_DOC)
 
 
-class FKRequest(HandOptions):
+class PoseOptions(HandOptions):
+    """A pose request's hand options, and clamping."""
+
+    clamp: bool = Field(False, description="clamp values into their ranges instead of an error")
+
+
+class FKRequest(PoseOptions):
     """One pose for forward kinematics."""
 
     model_config = ConfigDict(
@@ -130,7 +167,7 @@ class MeshRequest(FKRequest):
     format: Literal[tuple(MESH_FORMATS)] = Field("glb", description="the mesh file format")
 
 
-class FKBatchRequest(HandOptions):
+class FKBatchRequest(PoseOptions):
     """Many poses, each in any of the shapes of a pose, mixed freely."""
 
     model_config = ConfigDict(
@@ -145,7 +182,7 @@ class FKBatchRequest(HandOptions):
     )
 
 
-class FKBatchOfLists(HandOptions):
+class FKBatchOfLists(PoseOptions):
     """The common batch, every pose 21 numbers: validated by pydantic-core alone, with no Python
     call per pose (the fast path; :class:`FKBatchRequest` is the documented, general form)."""
 
@@ -204,6 +241,7 @@ class Conventions(BaseModel):
     palm_rotation: str
     dip_per_pip: float
     parameter_order: list[str]
+    left_hand: str = Field(description="what `side: left` means, on every route")
 
 
 class Limits(BaseModel):
@@ -219,13 +257,16 @@ class PresetInfo(BaseModel):
 
 
 class ModelResponse(BaseModel):
+    side: Literal[SIDES] = Field(
+        description="the hand whose primitives and rest joints these are (GET /model?side=left)"
+    )
     parameters: list[ParameterInfo]
     presets: list[PresetInfo]
     joint_names: list[str]
     segment_names: list[str]
     geometry: HandGeometry
     primitives: list[PrimitiveInfo]
-    rest_joints: dict[str, Vec3]
+    rest_joints: dict[str, Vec3] = Field(description="world positions in the rest pose, mm")
     conventions: Conventions
     limits: Limits
 
@@ -248,7 +289,8 @@ class ErrorResponse(BaseModel):
     error: str = Field(
         description="a stable code, e.g. out_of_range, unknown_preset, invalid_json, too_large"
     )
-    parameter: str | None = None
+    parameter: str | None = Field(None, description="the parameter named, if one is")
+    joint: str | None = Field(None, description="the joint named (POST /ik), if one is")
     value: float | str | None = Field(
         None, description="the value given ('NaN', 'Infinity' and '-Infinity' as strings)"
     )

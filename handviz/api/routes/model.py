@@ -4,13 +4,17 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 from pydantic_core import to_json
+from starlette.requests import Request
 from starlette.responses import Response
 
 from handviz import __version__
 from handviz.api import schemas
+from handviz.api.errors import ApiError
+from handviz.api.openapi import ERRORS
 from handviz.api.state import AppLimits, Hands
 from handviz.model import PARAMETERS, HandModel
 from handviz.model.geometry import JOINT_NAMES, SEGMENT_NAMES
+from handviz.model.hand import SIDES
 from handviz.model.parameters import DIP_PER_PIP, PARAMETER_NAMES
 from handviz.model.presets import PRESETS
 
@@ -21,7 +25,7 @@ CONVENTIONS = schemas.Conventions(
     units={"length": "mm", "angle": "deg"},
     rest_pose=(
         "wrist at the origin, fingers straight along +y, palm facing +z; along +x the fingers "
-        "are little, ring, middle, index, thumb (a right hand)"
+        "are little, ring, middle, index, thumb (a right hand; see left_hand)"
     ),
     camera_to_world="(x, y, z)_world = (X, -Y, -Z)_camera (OpenCV camera frame, mm)",
     palm_rotation=(
@@ -29,6 +33,7 @@ CONVENTIONS = schemas.Conventions(
     ),
     dip_per_pip=DIP_PER_PIP,
     parameter_order=list(PARAMETER_NAMES),
+    left_hand=schemas.LEFT_HAND,
 )
 
 _HEALTH = to_json({"status": "ok", "version": __version__})
@@ -37,6 +42,7 @@ _HEALTH = to_json({"status": "ok", "version": __version__})
 def model_description(model: HandModel, limits: schemas.Limits) -> bytes:
     return to_json(
         {
+            "side": model.side,
             "parameters": [
                 {
                     "name": p.name,
@@ -68,11 +74,27 @@ async def health() -> Response:
     return Response(_HEALTH, media_type="application/json")
 
 
+_SIDE_PARAMETER = {
+    "name": "side",
+    "in": "query",
+    "required": False,
+    "description": "the primitives and rest joints of the right or left hand (default: the "
+    "service's hand, a right one)",
+    "schema": {"type": "string", "enum": list(SIDES)},
+}
+
+
 @router.get(
     "/model",
     response_model=schemas.ModelResponse,
+    responses={422: ERRORS[422]},
+    # read by the handler itself (a 422 in the service's own words), documented here
+    openapi_extra={"parameters": [_SIDE_PARAMETER]},
     summary="the 21 parameters, the presets, joint and segment names, default geometry, "
     "conventions, limits",
 )
-async def describe_model(hands: Hands, limits: AppLimits) -> Response:
-    return Response(model_description(hands.default, limits), media_type="application/json")
+async def describe_model(request: Request, hands: Hands, limits: AppLimits) -> Response:
+    side = request.query_params.get("side")
+    if side is not None and (why := schemas.side_problem(side)) is not None:
+        raise ApiError(422, "invalid_side", why)
+    return Response(model_description(hands.for_side(side), limits), media_type="application/json")
