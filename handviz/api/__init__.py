@@ -1,4 +1,4 @@
-"""The REST service: forward kinematics of the hand model over HTTP (FastAPI on uvicorn).
+"""The REST service: forward and inverse kinematics of the hand model over HTTP (FastAPI, uvicorn).
 
 ``create_app(model, cors_origins=..., max_batch=...)`` builds the ASGI app; ``handviz.api:app`` is
 a default one, made on first use, so ``uvicorn handviz.api:app`` works. ``server.start_in_thread``

@@ -8,7 +8,7 @@ import os
 
 def configure_api(p: argparse.ArgumentParser) -> None:
     p.description = (
-        "Serve the REST service: /fk, /fk/batch, /mesh, /model, /health, "
+        "Serve the REST service: /fk, /fk/batch, /ik, /mesh, /model, /health, "
         "docs at /docs and a landing page at /."
     )
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default: 127.0.0.1)")

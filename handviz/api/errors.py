@@ -18,6 +18,7 @@ from starlette.requests import Request
 from starlette.responses import Response
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from handviz.model.ik import IKError
 from handviz.model.parameters import INDEX, PARAMETERS, ParameterError
 
 log = logging.getLogger("handviz.api")
@@ -88,7 +89,18 @@ def _loc_text(loc: tuple) -> str:
 
 #: Error types raised by our own schema validators (:mod:`handviz.api.schemas`) that are also the
 #: answer's stable code; the fields of their context that the answer carries.
-_OWN_CODES = {"unknown_preset", "invalid_side"}
+_OWN_CODES = {
+    "unknown_preset",
+    "invalid_side",
+    "no_targets",
+    "invalid_target",
+    "unknown_joint",
+    "not_a_number",
+    "not_finite",
+    "invalid_free",
+    "unknown_parameter",
+    "invalid_weight",
+}
 _CONTEXT_FIELDS = ("joint", "parameter")
 
 
@@ -122,7 +134,8 @@ _STATUS_CODES = {404: "not_found", 405: "method_not_allowed"}
 
 
 def install_handlers(app) -> None:
-    """JSON bodies for our errors, the model's, Starlette's (404, 405) and anything unforeseen."""
+    """JSON bodies for our errors, the model's (poses, targets), Starlette's (404, 405) and
+    anything unforeseen."""
 
     @app.exception_handler(ApiError)
     async def _api_error(request: Request, exc: ApiError) -> Response:
@@ -131,6 +144,11 @@ def install_handlers(app) -> None:
     @app.exception_handler(ParameterError)
     async def _parameter_error(request: Request, exc: ParameterError) -> Response:
         return parameter_error(exc)
+
+    @app.exception_handler(IKError)
+    async def _ik_error(request: Request, exc: IKError) -> Response:
+        # the solver's own check of what the schema let through (its words, the joint named)
+        return json_error(422, "invalid_target", str(exc), joint=exc.joint)
 
     @app.exception_handler(HTTPException)
     async def _http_error(request: Request, exc: HTTPException) -> Response:

@@ -9,6 +9,7 @@ parameter, its value and its range exactly as the Python API does.
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Any, Literal
 
 from pydantic import (
@@ -18,6 +19,7 @@ from pydantic import (
     Field,
     PlainValidator,
     StrictFloat,
+    ValidationInfo,
     WithJsonSchema,
 )
 from pydantic_core import PydanticCustomError
@@ -26,7 +28,7 @@ from handviz.model import PARAMETERS, HandGeometry
 from handviz.model.geometry import JOINT_NAMES, SEGMENT_NAMES
 from handviz.model.hand import SIDES
 from handviz.model.mesh import MESH_FORMATS
-from handviz.model.parameters import N_PARAMETERS, PARAMETER_NAMES, ParameterError
+from handviz.model.parameters import INDEX, N_PARAMETERS, PARAMETER_NAMES, ParameterError
 from handviz.model.presets import PRESETS, preset_name
 
 _ORDER = " ".join(PARAMETER_NAMES)
@@ -190,6 +192,193 @@ class FKBatchOfLists(PoseOptions):
     thetas: Annotated[list[list[StrictFloat]], FailFast()] = Field(min_length=1)
 
 
+# -- POST /ik -------------------------------------------------------------------------------------
+
+_JOINTS = frozenset(JOINT_NAMES)
+
+
+def _shown(value: object) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:60] + "..."
+
+
+def _refuse(code: str, why: str, **named: str) -> PydanticCustomError:
+    """A validation error with a stable code (:data:`handviz.api.errors._OWN_CODES`) whose
+    answer names the joint or parameter."""
+    return PydanticCustomError(code, "{why}", {"why": why, **named})
+
+
+def _joint(name: str) -> str:
+    if name not in _JOINTS:
+        raise _refuse(
+            "unknown_joint",
+            f"unknown joint {_shown(name)}; the {len(JOINT_NAMES)} joints are: "
+            f"{', '.join(JOINT_NAMES)}",
+            joint=name[:100],
+        )
+    return name
+
+
+def _coordinate(value: object, joint: str, axis: str) -> float:
+    what = f"the target of {joint!r} has {axis} = {_shown(value)}"
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise _refuse("not_a_number", f"{what}: coordinates are numbers (mm)", joint=joint)
+    try:
+        number = float(value)  # an integer of 400 digits has no float
+    except OverflowError:
+        number = math.inf
+    if not math.isfinite(number):
+        raise _refuse("not_finite", f"{what}: coordinates must be finite (mm)", joint=joint)
+    return number
+
+
+def _targets(value: Any) -> dict[str, list[float]]:
+    if not isinstance(value, dict):
+        raise _refuse(
+            "invalid_target",
+            f"an object {{joint: [x, y, z]}} in mm is needed, got {type(value).__name__}",
+        )
+    if not value:
+        raise _refuse(
+            "no_targets", "none given: give at least one joint and its [x, y, z] position in mm"
+        )
+    out = {}
+    for name, point in value.items():
+        _joint(name)
+        if not isinstance(point, list) or len(point) != 3:
+            raise _refuse(
+                "invalid_target",
+                f"the target of {name!r} must be 3 numbers [x, y, z] in mm, got {_shown(point)}",
+                joint=name,
+            )
+        out[name] = [_coordinate(v, name, axis) for v, axis in zip(point, "xyz", strict=True)]
+    return out
+
+
+def _free(value: Any) -> list[str]:
+    if not isinstance(value, list) or not all(isinstance(name, str) for name in value):
+        raise _refuse("invalid_free", f"a list of parameter names is needed, got {_shown(value)}")
+    if not value:
+        raise _refuse(
+            "invalid_free",
+            "empty: no parameter could move (leave it out, and the fingers with targets move)",
+        )
+    for name in value:
+        if name not in INDEX:
+            raise _refuse(
+                "unknown_parameter",
+                f"unknown parameter {_shown(name)}; the {N_PARAMETERS} names are: {_ORDER}",
+                parameter=name[:100],
+            )
+    return value
+
+
+def _weights(value: Any, info: ValidationInfo) -> dict[str, float]:
+    if not isinstance(value, dict):
+        raise _refuse(
+            "invalid_weight",
+            f"an object {{joint: number}} is needed, got {type(value).__name__}",
+        )
+    targets = info.data.get("targets") or {}  # empty if the targets were refused already
+    for name, weight in value.items():
+        _joint(name)
+        if name not in targets:
+            raise _refuse(
+                "invalid_weight", f"a weight for {name!r}, which has no target", joint=name
+            )
+        number = isinstance(weight, int | float) and not isinstance(weight, bool)
+        if not (number and math.isfinite(weight) and weight > 0):
+            raise _refuse(
+                "invalid_weight",
+                f"the weight of {name!r} must be a positive, finite number, got {_shown(weight)}",
+                joint=name,
+            )
+    return {name: float(w) for name, w in value.items()}
+
+
+_POINT_DOC = {
+    "type": "array",
+    "items": {"type": "number"},
+    "minItems": 3,
+    "maxItems": 3,
+    "description": "[x, y, z], world frame, mm",
+}
+#: Joint name -> [x, y, z] (mm): where the solve should bring each joint.
+Targets = Annotated[
+    dict,
+    PlainValidator(_targets),
+    WithJsonSchema(
+        {
+            "type": "object",
+            "title": "Targets",
+            "description": f"joint -> [x, y, z] world position, mm: {' '.join(JOINT_NAMES)}",
+            "properties": {name: _POINT_DOC for name in JOINT_NAMES},
+            "additionalProperties": False,
+            "minProperties": 1,
+        }
+    ),
+]
+Free = Annotated[
+    list,
+    PlainValidator(_free),
+    WithJsonSchema(
+        {
+            "type": "array",
+            "title": "Free",
+            "items": {"type": "string", "enum": list(PARAMETER_NAMES)},
+            "minItems": 1,
+            "description": "the parameters that may move (default: the three of each finger "
+            "that carries a target, the palm's six for the wrist); all others keep their values",
+        }
+    ),
+]
+Weights = Annotated[
+    dict,
+    PlainValidator(_weights),
+    WithJsonSchema(
+        {
+            "type": "object",
+            "title": "Weights",
+            "description": "target joint -> its weight in the solve (positive; default 1)",
+            "properties": {name: {"type": "number", "exclusiveMinimum": 0} for name in JOINT_NAMES},
+            "additionalProperties": False,
+        }
+    ),
+]
+
+
+class IKRequest(HandOptions):
+    """Targets for joints; the answer is the pose inside the ranges that comes nearest."""
+
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {"targets": {"I_tip": [30.0, 131.9, 76.3]}},
+                {
+                    "targets": {"I_tip": [60.0, 120.0, 60.0], "T_tip": [70.0, 110.0, 60.0]},
+                    "theta": "open hand",
+                    "move_hand": True,
+                    "side": "right",
+                },
+            ]
+        }
+    )
+    # targets before weights: the weights' check sees them
+    targets: Targets = Field(description="joint -> [x, y, z] world position, mm")
+    theta: Theta = Field(
+        default_factory=dict,
+        description="the start pose, inside the ranges (default: the rest pose): an object "
+        "{name: value} (missing names are 0), 21 numbers in the seed's order, or a preset's name",
+    )
+    free: Free | None = Field(None, description="the parameters that may move")
+    move_hand: bool = Field(
+        False,
+        description="if the free parameters cannot reach every target, move the palm's six "
+        "(x, y, z, yaw, pitch, roll) too",
+    )
+    weights: Weights | None = Field(None, description="target joint -> weight (default 1)")
+
+
 # a list of 3 rather than a tuple: schemathesis mis-reads the tuple's prefixItems when nested
 # under additionalProperties
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
@@ -212,6 +401,21 @@ class FKBatchResponse(BaseModel):
     joint_names: list[str] = Field(description="the order of the second axis of `joints`")
     joints: list[list[Vec3]] = Field(description="N x 20 x 3 world positions, mm")
     clamped: list[str] = Field(description="names clamped in any pose")
+
+
+class IKResponse(BaseModel):
+    theta: dict[str, float] = Field(description="the 21 values solved for, inside the ranges")
+    joints: dict[str, Vec3] = Field(description="world positions of all 20 joints in it, mm")
+    reach_mm: dict[str, float] = Field(
+        description="per target joint, its distance from its target, mm"
+    )
+    reached: bool = Field(description="every target within 0.01 mm")
+    converged: bool = Field(
+        description="the solve stopped at the targets or at the best reach the free parameters "
+        "allow, not at its iteration limit"
+    )
+    iterations: int = Field(description="solver iterations, over every start")
+    free: list[str] = Field(description="the parameters that were free to move")
 
 
 class ParameterInfo(BaseModel):

@@ -15,7 +15,9 @@ from dataclasses import dataclass, field
 
 import uvicorn
 
-_START_TIMEOUT_S = 15.0
+# the app's startup loads compiled kernels: seconds, but the first start after an install compiles
+# the solver's (about a minute on a busy two-core machine)
+_START_TIMEOUT_S = 180.0
 # Python's own asyncio loop, not uvloop (uvicorn's choice when it is installed): saturated by 64
 # connections, uvloop served some connections late while others went round again, 350 to 950 ms
 # at worst against 60 to 100 ms for asyncio at the same throughput (benchmarks/api.py).

@@ -20,9 +20,11 @@ from handviz.api import pages, schemas
 from handviz.api.errors import BodyLimitMiddleware, JSONCORSMiddleware, install_handlers
 from handviz.api.gc_control import freeze_heap
 from handviz.api.openapi import install_openapi
-from handviz.api.routes import fk, mesh, model
+from handviz.api.routes import fk, ik, mesh, model
 from handviz.api.state import install_state
 from handviz.model import HandModel
+from handviz.model.hand import SIDES
+from handviz.model.ik import solve_ik
 from handviz.model.parameters import N_PARAMETERS
 
 #: Most poses in one POST /fk/batch (documented in /docs and GET /model).
@@ -32,15 +34,18 @@ _BYTES_PER_NUMBER = 32
 
 #: The routers of the service, in the order they are matched (and listed in /docs): /fk first,
 #: the busiest route (each router passed over costs ~10 us a request, measured).
-ROUTERS = (fk.router, mesh.router, model.router, pages.router)
+ROUTERS = (fk.router, ik.router, mesh.router, model.router, pages.router)
 
 DESCRIPTION = """\
-Forward kinematics of the 21-parameter cylinder-cuboid hand (25 DOF, DIP = 2/3 PIP).
+Forward and inverse kinematics of the 21-parameter cylinder-cuboid hand (25 DOF, DIP = 2/3 PIP).
 
 * Units: millimetres and degrees. World frame: right-handed, x right, y up, z towards the camera.
 * A pose is `{"theta": {"pip_I": 45, ...}}` (missing names are 0), `{"theta": [21 numbers]}`
   in the seed's order, or a preset's name, `{"theta": "fist"}`; see `GET /model` for names,
   units, ranges and the presets. `POST /fk/batch` takes any of them, mixed.
+* `POST /ik` finds the pose whose joints reach given positions.
+* `"side": "left"` (and `GET /model?side=left`) poses a left hand: the mirror image of the right
+  hand in the same pose, with the same parameters, names and ranges.
 * Out-of-range values are a 422 naming the parameter, its value and its range, unless
   `"clamp": true`. Every error is JSON: `{"detail": ..., "error": ...}`.
 """
@@ -48,9 +53,15 @@ Forward kinematics of the 21-parameter cylinder-cuboid hand (25 DOF, DIP = 2/3 P
 
 @asynccontextmanager
 async def lifespan(app: FastAPI):
-    # Before the first request: load the compiled batch kernel (numba, a fraction of a second),
-    # then freeze the heap built so far out of the collector's reach.
-    app.state.hands.default.forward_batch(np.zeros((1, N_PARAMETERS)))
+    # Before the first request: load the compiled kernels (numba: a fraction of a second for the
+    # batch's, seconds for the solver's; compiled once after an install, a minute or so), build
+    # the solver's constants of either side of the hand, then freeze the heap built so far out
+    # of the collector's reach.
+    hands = app.state.hands
+    hands.default.forward_batch(np.zeros((1, N_PARAMETERS)))
+    for side in SIDES:
+        hand = hands.for_side(side)
+        solve_ik(hand, {"I_tip": hand.forward({"pip_I": 30}).joints["I_tip"]}, {})
     freeze_heap()
     yield
 

@@ -137,16 +137,17 @@ def test_an_app_that_fails_to_start_is_an_error_not_a_hang():
         start_in_thread(FastAPI(lifespan=broken), port=0)
 
 
-def test_startup_loads_the_batch_kernel_and_freezes_the_heap_before_any_request():
+def test_startup_loads_the_kernels_and_freezes_the_heap_before_any_request():
     probe = (
         "import gc, sys\n"
         "from handviz.api import create_app\n"
         "from handviz.api.server import start_in_thread\n"
-        "assert 'handviz.model.fk_kernels' not in sys.modules\n"
+        "kernels = ('handviz.model.fk_kernels', 'handviz.model.ik_kernels')\n"
+        "assert not any(k in sys.modules for k in kernels)\n"
         "handle = start_in_thread(create_app(), port=0)\n"
-        "print('handviz.model.fk_kernels' in sys.modules, gc.get_freeze_count() > 0)\n"
+        "print(*(k in sys.modules for k in kernels), gc.get_freeze_count() > 0)\n"
         "handle.stop()\n"
     )
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["True", "True"]
+    assert out.stdout.split() == ["True", "True", "True"]
