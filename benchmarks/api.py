@@ -1,9 +1,11 @@
-"""REST service speed on loopback: /fk under 64 connections, one connection, and a 10k batch,
-each beside a bare FastAPI peer served the same way.
+"""REST service speed on loopback: /fk under 64 connections, one connection, and a 10k batch;
+/ik on one connection; each beside a bare FastAPI peer served the same way.
 
 Goals (issue 3): at least 2,000 requests/s for single-pose POST /fk at 64 concurrent connections
 with zero errors and p99 under 100 ms; a single request under 2 ms at p50 with one connection;
-POST /fk/batch of 10,000 poses in under 100 ms.
+POST /fk/batch of 10,000 poses in under 100 ms. Issue 13: a single POST /ik (one fingertip,
+reachable) under 3 ms at p50 with one connection; five fingertips and the wrist with the palm
+free are measured beside it (no goal).
 
 The server is the real command (`handviz api`, uvicorn with asyncio and httptools, no access log)
 in its own process. The peer is a bare FastAPI app with one trivial JSON POST route (FastAPI's own
@@ -48,6 +50,7 @@ GOAL_RPS = 2000.0
 GOAL_P99_MS = 100.0
 GOAL_SINGLE_P50_MS = 2.0
 GOAL_BATCH_MS = 100.0
+GOAL_IK_P50_MS = 3.0
 BATCH = 10_000
 
 
@@ -62,6 +65,29 @@ def fk_body() -> bytes:
     # a full name-keyed pose: the shape of the issue's example, all 21 names present
     theta = dict(zip(PARAMETER_NAMES, np.round(random_poses(1, 1)[0], 3).tolist(), strict=True))
     return json.dumps({"theta": theta}).encode()
+
+
+def ik_bodies() -> dict[str, bytes]:
+    """Two /ik requests, by what they ask: the index tip of a random pose from that pose with
+    the index's three parameters from another (reached from the first start), and the five
+    fingertips and the wrist of a random pose from another random pose (the palm free)."""
+    from handviz.model import HandModel
+    from handviz.model.fingers import FINGER, FINGERTIPS
+    from handviz.model.parameters import INDEX
+
+    hand = HandModel()
+    pose, other = random_poses(2, 3)
+    start = pose.copy()
+    columns = [INDEX[n] for n in FINGER["I"].parameters]
+    start[columns] = other[columns]
+    joints = hand.forward(pose).joints
+    one = {"targets": {"I_tip": joints["I_tip"].tolist()}, "theta": start.tolist()}
+    targets = {n: joints[n].tolist() for n in ("wrist", *FINGERTIPS)}
+    hand_body = {"targets": targets, "theta": other.tolist(), "move_hand": True}
+    return {
+        "one fingertip": json.dumps(one).encode(),
+        "five tips + wrist": json.dumps(hand_body).encode(),
+    }
 
 
 def check_loopback(url: str) -> tuple[str, int]:
@@ -309,6 +335,38 @@ def batch_times(
     return times, len(body), len(answer)
 
 
+def ik_inline_or_threaded(rounds: int = 10, calls: int = 100) -> dict[tuple[str, str], float]:
+    """The /ik handler's work (``ik_answer``: solve, joints, JSON) in this process's asyncio loop,
+    called inline and through FastAPI's thread pool, in turns: the median wall ms of a call."""
+    from fastapi.concurrency import run_in_threadpool
+
+    from handviz.api import schemas
+    from handviz.api.routes.ik import ik_answer
+    from handviz.model import HandModel
+
+    hand = HandModel()
+    requests = {k: schemas.IKRequest.model_validate_json(b) for k, b in ik_bodies().items()}
+    for req in requests.values():
+        ik_answer(hand, req)  # loads the kernels
+    times: dict[tuple[str, str], list[float]] = {}
+
+    async def run() -> None:
+        for _ in range(rounds):
+            for kind, req in requests.items():
+                for how in ("inline", "thread pool"):
+                    out = times.setdefault((kind, how), [])
+                    for _ in range(calls):
+                        t = time.perf_counter()
+                        if how == "inline":
+                            ik_answer(hand, req)
+                        else:
+                            await run_in_threadpool(ik_answer, hand, req)
+                        out.append(time.perf_counter() - t)
+
+    asyncio.run(run())
+    return {key: statistics.median(v) * 1000 for key, v in times.items()}
+
+
 def line(label: str, value: float, unit: str, goal: str, ratio: float, ok: bool) -> None:
     verdict = "met" if ok else "NOT MET"
     print(f"{label:34s} {value:10.2f} {unit:6s} goal {goal:12s} ratio {ratio:5.2f}  {verdict}")
@@ -378,9 +436,18 @@ def main() -> None:
         # /fk and the peer in turns of a fraction of the run each, so that both meet the same
         # noise (other work on the machine comes and goes within seconds)
         single, bare_single, fk_rounds, bare_rounds = [], [], [], []
+        ik_requests = ik_bodies()
+        ik_answers = {}  # the answers, and whether the server has /ik at all (--url)
+        for kind, ik_body in ik_requests.items():
+            status, answer = request_once(host, port, "POST", "/ik", ik_body)
+            if status == 200:
+                ik_answers[kind] = json.loads(answer)
+        ik = {kind: [] for kind in ik_answers}
         for _ in range(args.rounds):
             single += one_connection(host, port, "/fk", body, 3000 // args.rounds)
             bare_single += one_connection(host, bare_port, BARE_PATH, body, 3000 // args.rounds)
+            for kind, latencies in ik.items():
+                latencies += one_connection(host, port, "/ik", ik_requests[kind], 400)
         for _ in range(args.rounds):
             fk_rounds.append(load("/fk", url, port))
             bare_rounds.append(load(BARE_PATH, bare_url, bare_port))
@@ -431,6 +498,29 @@ def main() -> None:
     _ratio_row("p99 on one connection", p99, bare_p99, "ms")
     if errors != fk_load["errors"]:
         print(f"  the peer had {bare_load['errors']} errors")
+    print()
+    hop = ik_inline_or_threaded()
+    if not ik:
+        print("/ik: not served here (a server from before /ik, --url)")
+    for kind, latencies in ik.items():
+        answer = ik_answers[kind]
+        worst = max(answer["reach_mm"].values())
+        print(f"/ik on one connection, {kind} ({answer['iterations']} iterations, reach "
+              f"{worst:.3g} mm at worst), {len(latencies)} sequential requests:")  # fmt: skip
+        ik_p50, ik_p99 = _stats(latencies)
+        if kind == "one fingertip":
+            line("  p50 latency", ik_p50, "ms", "< 3 ms", ik_p50 / GOAL_IK_P50_MS,
+                 ik_p50 < GOAL_IK_P50_MS)  # fmt: skip
+        else:
+            print(f"  {'p50 latency':32s} {ik_p50:10.2f} ms")
+        print(f"  {'p99 latency':32s} {ik_p99:10.2f} ms")
+        print(f"  {'p50 / bare peer p50':32s} {ik_p50 / bare_p50:10.2f}")
+        print(f"  {'p99 / bare peer p99':32s} {ik_p99 / bare_p99:10.2f}")
+    print("/ik's work in this process's event loop, median ms a call, inline and through the "
+          "thread pool (the route runs it inline):")  # fmt: skip
+    for kind in ik_bodies():
+        inline, threaded = hop[(kind, "inline")], hop[(kind, "thread pool")]
+        print(f"  {kind:30s} {inline:10.3f} {threaded:10.3f}  ms     {threaded / inline:6.2f}")
     print()
     best, med = min(times) * 1000, statistics.median(times) * 1000
     print(f"/fk/batch of {BATCH} poses: {sent / 1e6:.1f} MB up, {received / 1e6:.1f} MB down, "

@@ -38,8 +38,9 @@ router = APIRouter()
 )
 async def ik(request: Request, hands: Hands) -> Response:
     req = await read_body(request, schemas.IKRequest)
-    # 0.2 to 6 ms of compiled code that holds the GIL: inline, as a hop to the thread pool would
-    # cost ~0.1 ms and let nothing else run meanwhile (benchmarks/api.py)
+    # 0.2 to 6 ms, mostly compiled code that holds the GIL: inline. Through the thread pool the
+    # same work took 1.3 to 1.8 times as long a call (benchmarks/api.py), and the event loop
+    # would hardly run meanwhile anyway.
     return Response(ik_answer(hands.for_request(req), req), media_type="application/json")
 
 
