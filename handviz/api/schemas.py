@@ -66,11 +66,30 @@ _THETA_DOC = (
 )
 
 
+def _as_number(value: object) -> float | None:
+    """A JSON number as a float (an integer beyond the float range, say of 400 digits, as the
+    infinity it rounds to), or None for anything else."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf if value > 0 else -math.inf
+
+
+def _overflow_as_inf(value: object) -> object:
+    # the model's float() of such an integer would raise OverflowError; as an infinity it is a
+    # value the model names as not finite
+    return _as_number(value) if type(value) is int else value
+
+
 def _pose_shape(value: Any) -> dict | list | str:
     # Only the outer shape and a preset's name here: parameter names, types and ranges are
     # prepare_theta's job (one place).
-    if isinstance(value, dict | list):
-        return value
+    if isinstance(value, dict):
+        return {name: _overflow_as_inf(v) for name, v in value.items()}
+    if isinstance(value, list):
+        return [_overflow_as_inf(v) for v in value]
     if isinstance(value, str):
         try:
             return preset_name(value)
@@ -221,12 +240,9 @@ def _joint(name: str) -> str:
 
 def _coordinate(value: object, joint: str, axis: str) -> float:
     what = f"the target of {joint!r} has {axis} = {_shown(value)}"
-    if isinstance(value, bool) or not isinstance(value, int | float):
+    number = _as_number(value)
+    if number is None:
         raise _refuse("not_a_number", f"{what}: coordinates are numbers (mm)", joint=joint)
-    try:
-        number = float(value)  # an integer of 400 digits has no float
-    except OverflowError:
-        number = math.inf
     if not math.isfinite(number):
         raise _refuse("not_finite", f"{what}: coordinates must be finite (mm)", joint=joint)
     return number
@@ -286,14 +302,14 @@ def _weights(value: Any, info: ValidationInfo) -> dict[str, float]:
             raise _refuse(
                 "invalid_weight", f"a weight for {name!r}, which has no target", joint=name
             )
-        number = isinstance(weight, int | float) and not isinstance(weight, bool)
-        if not (number and math.isfinite(weight) and weight > 0):
+        number = _as_number(weight)
+        if number is None or not (math.isfinite(number) and number > 0):
             raise _refuse(
                 "invalid_weight",
                 f"the weight of {name!r} must be a positive, finite number, got {_shown(weight)}",
                 joint=name,
             )
-    return {name: float(w) for name, w in value.items()}
+    return {name: _as_number(w) for name, w in value.items()}
 
 
 _POINT_DOC = {
@@ -491,7 +507,8 @@ class ErrorResponse(BaseModel):
 
     detail: str
     error: str = Field(
-        description="a stable code, e.g. out_of_range, unknown_preset, invalid_json, too_large"
+        description="a stable code, e.g. out_of_range, unknown_preset, unknown_joint, "
+        "invalid_side, invalid_json, too_large"
     )
     parameter: str | None = Field(None, description="the parameter named, if one is")
     joint: str | None = Field(None, description="the joint named (POST /ik), if one is")

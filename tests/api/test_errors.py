@@ -198,3 +198,18 @@ def test_huge_bad_bodies_get_short_answers(client):
     deep = b"[" * 100_000 + b"]" * 100_000
     r = client.post("/fk", content=deep, headers={"content-type": "application/json"})
     check_error(r, 400, "invalid_json", "recursion")
+
+
+@pytest.mark.parametrize("path", ["/fk", "/mesh", "/fk/batch", "/ik"])
+@pytest.mark.parametrize("as_list", [False, True])
+def test_an_integer_beyond_the_float_range_is_not_finite(client, path, as_list):
+    # JSON integers have no size limit; 400 digits round to infinity, named as not finite
+    huge = b"-" + b"9" * 400
+    pose = b"[" + b"0, " * 8 + huge + b", 0" * 12 + b"]" if as_list else b'{"dip_T": ' + huge + b"}"
+    body = {
+        "/fk/batch": b'{"thetas": [' + pose + b"]}",
+        "/ik": b'{"targets": {"I_tip": [1, 2, 3]}, "theta": ' + pose + b"}",
+    }.get(path, b'{"theta": ' + pose + b"}")
+    r = client.post(path, content=body, headers={"content-type": "application/json"})
+    err = check_error(r, 422, "not_finite", "dip_T")
+    assert err["parameter"] == "dip_T" and err["value"] == "-Infinity"

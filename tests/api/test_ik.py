@@ -213,6 +213,18 @@ BAD = [
         ["positive"],
     ),
     (
+        {"targets": {"I_tip": I_TIP}, "weights": {"I_tip": 10**400}},
+        "invalid_weight",
+        ("joint", "I_tip"),
+        ["positive, finite", "0000..."],
+    ),
+    (
+        {"targets": {"I_tip": I_TIP}, "weights": {"I_tip": "2"}},
+        "invalid_weight",
+        ("joint", "I_tip"),
+        ["'2'"],
+    ),
+    (
         {"targets": {"I_tip": I_TIP}, "weights": {"I_tp": 1}},
         "unknown_joint",
         ("joint", "I_tp"),
