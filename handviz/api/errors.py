@@ -18,6 +18,7 @@ from starlette.requests import Request
 from starlette.responses import Response
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from handviz.model.ik import IKError
 from handviz.model.parameters import INDEX, PARAMETERS, ParameterError
 
 log = logging.getLogger("handviz.api")
@@ -86,8 +87,21 @@ def _loc_text(loc: tuple) -> str:
     return ".".join(str(part) for part in loc) or "body"
 
 
-#: Error types raised by our own schema validators that are also the answer's stable code.
-_OWN_CODES = {"unknown_preset"}
+#: Error types raised by our own schema validators (:mod:`handviz.api.schemas`) that are also the
+#: answer's stable code; the fields of their context that the answer carries.
+_OWN_CODES = {
+    "unknown_preset",
+    "invalid_side",
+    "no_targets",
+    "invalid_target",
+    "unknown_joint",
+    "not_a_number",
+    "not_finite",
+    "invalid_free",
+    "unknown_parameter",
+    "invalid_weight",
+}
+_CONTEXT_FIELDS = ("joint", "parameter")
 
 
 def _short(text: str) -> str:
@@ -97,7 +111,7 @@ def _short(text: str) -> str:
 def validation_error(exc: ValidationError) -> ApiError:
     """A pydantic error as 400 (not JSON at all) or 422 (JSON of the wrong shape, or one of
     :data:`_OWN_CODES`, e.g. an unknown preset)."""
-    items = exc.errors(include_url=False, include_input=False, include_context=False)
+    items = exc.errors(include_url=False, include_input=False)
     if any(e["type"] == "json_invalid" for e in items):
         msg = next(e["msg"] for e in items if e["type"] == "json_invalid")
         return ApiError(400, "invalid_json", f"the body is not valid JSON: {msg}")
@@ -108,15 +122,20 @@ def validation_error(exc: ValidationError) -> ApiError:
     ]  # fmt: skip
     words = "; ".join(f"{_loc_text(e['loc'])}: {e['msg']}" for e in items[:3])
     more = f" (and {len(items) - 3} more)" if len(items) > 3 else ""
-    code = items[0]["type"] if items[0]["type"] in _OWN_CODES else "invalid_request"
-    return ApiError(422, code, f"{words}{more}", errors=errors)
+    first = items[0]
+    if first["type"] not in _OWN_CODES:
+        return ApiError(422, "invalid_request", f"{words}{more}", errors=errors)
+    context = first.get("ctx", {})
+    named = {k: str(context[k]) for k in _CONTEXT_FIELDS if k in context}
+    return ApiError(422, first["type"], f"{words}{more}", errors=errors, **named)
 
 
 _STATUS_CODES = {404: "not_found", 405: "method_not_allowed"}
 
 
 def install_handlers(app) -> None:
-    """JSON bodies for our errors, the model's, Starlette's (404, 405) and anything unforeseen."""
+    """JSON bodies for our errors, the model's (poses, targets), Starlette's (404, 405) and
+    anything unforeseen."""
 
     @app.exception_handler(ApiError)
     async def _api_error(request: Request, exc: ApiError) -> Response:
@@ -125,6 +144,11 @@ def install_handlers(app) -> None:
     @app.exception_handler(ParameterError)
     async def _parameter_error(request: Request, exc: ParameterError) -> Response:
         return parameter_error(exc)
+
+    @app.exception_handler(IKError)
+    async def _ik_error(request: Request, exc: IKError) -> Response:
+        # the solver's own check of what the schema let through (its words, the joint named)
+        return json_error(422, "invalid_target", str(exc), joint=exc.joint)
 
     @app.exception_handler(HTTPException)
     async def _http_error(request: Request, exc: HTTPException) -> Response:
