@@ -16,6 +16,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("handviz.viewer.commands", "start the web viewer (and the REST service beside it)"),
     "api": ("handviz.api.commands", "serve the REST service (forward kinematics over HTTP)"),
     "fit": ("handviz.cluster.commands", "fit the hand model to every frame of depth recordings"),
+    "annotate": (
+        "handviz.pipeline.commands",
+        "set ground-truth poses of a recording's frames, propagate them by tracking, export",
+    ),
     "synth": (
         "handviz.depth.commands",
         "write a synthetic Kinect recording of a scripted motion (with ground truth)",

@@ -149,6 +149,12 @@ def report_line(path: str, out: Path, summary: dict) -> str:
     if "joint_error_mm" in summary:
         e = summary["joint_error_mm"]
         line += f"; mean joint error {e['mean']:.2f} mm, fingertips {e['fingertips']:.2f} mm"
+        truth = summary.get("truth", {})
+        against = [f"{truth['annotation']} annotated poses"] if truth.get("annotation") else []
+        if truth.get("recording"):
+            against.append(f"{truth['recording']} of the recording's poses")
+        if against:
+            line += f" (against {' and '.join(against)})"
     if summary.get("fitted"):
         verdicts = ", ".join(f"{n} {v}" for v, n in summary["verdicts"].items())
         sides = ", ".join(f"{n} {s}" for s, n in summary["sides"].items() if n)

@@ -19,7 +19,7 @@ import numpy as np
 
 from handviz.fitting import FitSettings, Tracker
 from handviz.model import HandModel
-from handviz.pipeline import FrameFit, fit_frames
+from handviz.pipeline import FrameFit, GroundTruth, fit_frames
 from handviz.pipeline.frame import side_options
 
 
@@ -120,8 +120,10 @@ def fit_chunk(
     tracker = None
     if track:  # with ``initial``, as if it had fitted frame start - 1
         tracker = Tracker(model, settings, calibrate=calibrate, initial_theta=initial, sides=sides)
+    # the truth (an annotation beside the recording, else its own pose) of the path given
+    truth = GroundTruth.of(recording, path)
     frames = fit_frames(
-        recording, range(start, stop), model, tracker, settings, progress, hand_at, sides
+        recording, range(start, stop), model, tracker, settings, progress, hand_at, sides, truth
     )
     wall, cpu = time.perf_counter() - started, time.process_time() - cpu_started
     thread_cpu = time.thread_time() - thread_started

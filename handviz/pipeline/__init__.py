@@ -13,10 +13,11 @@ from handviz.pipeline.recording import (
     FrameFit,
     fit_frames,
     fit_recording,
-    ground_truth,
+    iter_fits,
     summarize,
     write_fit_file,
 )
+from handviz.pipeline.truth import GroundTruth, Truth
 
 __all__ = [
     "FILE_VERSION",
@@ -26,7 +27,9 @@ __all__ = [
     "fit_recording",
     "fit_segment",
     "hand_pixel",
-    "ground_truth",
+    "GroundTruth",
+    "Truth",
+    "iter_fits",
     "segmented_depth",
     "summarize",
     "write_fit_file",

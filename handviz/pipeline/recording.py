@@ -1,18 +1,22 @@
 """Fitting whole recordings: the loop over frames, and the fit file.
 
-:func:`fit_frames` is the one loop (frames of a recording in, one :class:`FrameFit` each out),
-which :func:`fit_recording` runs over a whole recording and ``handviz.cluster`` over chunks of
-many. :func:`write_fit_file` writes the result atomically.
+:func:`iter_fits` is the one loop (frames of a recording in, one :class:`FrameFit` each out),
+which :func:`fit_frames` collects, :func:`fit_recording` runs over a whole recording,
+``handviz.cluster`` over chunks of many and propagation (:mod:`handviz.pipeline.propagation`)
+from annotated frames. :func:`write_fit_file` writes the result atomically.
 
 The file: ``{"version": 1, "frames": [{"index", "theta", "joints", "residual_mm", "time_ms",
 "converged", ...}, ...], "summary": {...}}``. A frame that cannot be fitted (no hand found) is
-``{"index": i, "error": "...", "converged": false}``.
+``{"index": i, "error": "...", "converged": false}``. Where a frame's ground truth is known
+(:class:`~handviz.pipeline.truth.GroundTruth`: its annotation, else the recording's pose), its
+``joint_error_mm`` has ``mean``, ``fingertips`` and ``truth`` (annotation or recording); the
+summary's ``truth`` counts the frames measured against each (and names the annotation file).
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Iterator, MutableMapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,13 +24,15 @@ import numpy as np
 import orjson
 
 from handviz.depth.recordings import open_recording
-from handviz.depth.segmentation import SegmentationError, segment_hand
+from handviz.depth.segmentation import HandSegment, SegmentationError, segment_hand
 from handviz.files import write_atomic
 from handviz.fitting import FitError, FitResult, FitSettings, Tracker
 from handviz.fitting.quality import VERDICTS
 from handviz.model import HandModel
 from handviz.model.fingers import FINGERTIPS, JOINT_NAMES
+from handviz.pipeline.annotations import annotations_path
 from handviz.pipeline.frame import fit_segment, hand_pixel, side_options
+from handviz.pipeline.truth import TRUTH_SOURCES, GroundTruth
 
 FILE_VERSION = 1
 #: the fingertips' rows in a (20, 3) joint array
@@ -35,12 +41,14 @@ TIP_ROWS = np.array([JOINT_NAMES.index(tip) for tip in FINGERTIPS])
 
 @dataclass(frozen=True)
 class FrameFit:
-    """One frame's outcome: ``fit`` or ``error`` (no hand); joint errors where truth is known."""
+    """One frame's outcome: ``fit`` or ``error`` (no hand); joint errors where truth is known,
+    and where that truth came from (``truth``: annotation or recording)."""
 
     index: int
     fit: FitResult | None = None
     error: str | None = None
-    joint_error_mm: np.ndarray | None = None  # (20,) against the recording's ground truth
+    joint_error_mm: np.ndarray | None = None  # (20,) against the frame's ground truth
+    truth: str | None = None
 
     def entry(self) -> dict:
         """The frame's object in the fit file."""
@@ -52,28 +60,71 @@ class FrameFit:
             out["joint_error_mm"] = {
                 "mean": round(float(err.mean()), 3),
                 "fingertips": round(float(err[TIP_ROWS].mean()), 3),
+                "truth": self.truth,
             }
         return out
 
 
-def ground_truth(recording, frame, index: int) -> np.ndarray | None:
-    """The recording's ground-truth pose of a frame, or None."""
-    theta = getattr(frame, "theta", None)
-    if theta is None:
-        all_theta = getattr(recording, "theta", None)
-        if all_theta is not None and len(all_theta) > index:
-            theta = all_theta[index]
-    return None if theta is None else np.asarray(theta, dtype=float)
+def iter_fits(
+    recording,
+    indices: Iterable[int],
+    model: HandModel,
+    tracker: Tracker | None,
+    settings: FitSettings,
+    hand_at: tuple[float, float] | None = None,
+    sides: Sequence[str] | None = None,
+    truth: GroundTruth | None = None,
+    segments: MutableMapping[int, HandSegment | SegmentationError] | None = None,
+) -> Iterator[FrameFit]:
+    """The one loop over frames: fit the frames ``indices`` of a recording in that order (any
+    order: backwards too), one :class:`FrameFit` each, lazily (a caller that stops asking stops
+    the fitting). By ``tracker`` when given (each frame from the previous fit), else each from
+    no pose. Where ``truth`` (default: :meth:`GroundTruth.of` the recording) knows a frame's
+    pose, the fit's joint errors are measured against it. ``hand_at`` (u, v): the pixel of the
+    hand in the first frame (the user pointed at it); each later frame looks for the hand where
+    the previous one found it. ``sides`` (without a tracker): the hands each frame may be (a
+    tracker knows its own). ``segments``: the frames' segmentations by index, used where there
+    and filled in (for a second pass over the same frames; kept without the frame's depth)."""
+    truth = GroundTruth.of(recording) if truth is None else truth
+    near = hand_at
+    for index in indices:
+        frame = recording[index]
+        try:
+            segment = _segment(frame, index, near, segments)
+            if hand_at is not None:
+                near = hand_pixel(segment, frame.intrinsics)
+            result = fit_segment(frame, segment, model, tracker, settings, sides)
+        except (FitError, SegmentationError) as exc:  # no hand in this frame
+            yield FrameFit(index, error=str(exc))
+            continue
+        measured = truth.joint_error(model, index, frame, result.joints)
+        if measured is None:
+            yield FrameFit(index, fit=result)
+        else:
+            yield FrameFit(index, fit=result, joint_error_mm=measured[0], truth=measured[1])
 
 
-def truth_side(recording, index: int) -> str:
-    """The side of a recording's ground truth at a frame: its meta says (``side``, or each
-    frame's in ``frames``), else right."""
-    meta = getattr(recording, "meta", None) or {}
-    frames = meta.get("frames")
-    if isinstance(frames, list) and index < len(frames) and isinstance(frames[index], dict):
-        return str(frames[index].get("side", meta.get("side", "right")))
-    return str(meta.get("side", "right"))
+def _segment(frame, index: int, near, segments) -> HandSegment:
+    """The frame's hand: from ``segments`` if found before (the frame's depth put back), else
+    segmented now (and kept there, without the depth)."""
+    known = None if segments is None or near is not None else segments.get(index)
+    if isinstance(known, SegmentationError):
+        raise known
+    if known is not None:
+        return HandSegment(
+            known.points, known.crop_depth, known.bbox, known.shape, known.info, frame.depth
+        )
+    try:
+        segment = segment_hand(frame, near=near)
+    except SegmentationError as exc:
+        if segments is not None and near is None:
+            segments[index] = exc
+        raise
+    if segments is not None and near is None:
+        segments[index] = HandSegment(
+            segment.points, segment.crop_depth, segment.bbox, segment.shape, segment.info
+        )
+    return segment
 
 
 def fit_frames(
@@ -85,31 +136,14 @@ def fit_frames(
     progress: Callable[[int], None] | None = None,
     hand_at: tuple[float, float] | None = None,
     sides: Sequence[str] | None = None,
+    truth: GroundTruth | None = None,
 ) -> list[FrameFit]:
-    """Fit the frames ``indices`` of a recording in order: by ``tracker`` when given (each
-    frame from the previous fit), else each from no pose. ``progress(done)`` after each frame.
-    Where the recording has ground truth, each fit's joint errors are measured against it.
-    ``hand_at`` (u, v): the pixel of the hand in the first frame (the user pointed at it);
-    each later frame looks for the hand where the previous one found it. ``sides`` (without a
-    tracker): the hands each frame may be (a tracker knows its own)."""
+    """Every frame of :func:`iter_fits`, in a list; ``progress(done)`` after each frame."""
     out: list[FrameFit] = []
-    near = hand_at
-    for done, index in enumerate(indices, start=1):
-        frame = recording[index]
-        try:
-            segment = segment_hand(frame, near=near)
-            if hand_at is not None:
-                near = hand_pixel(segment, frame.intrinsics)
-            result = fit_segment(frame, segment, model, tracker, settings, sides)
-        except (FitError, SegmentationError) as exc:  # no hand in this frame
-            out.append(FrameFit(index, error=str(exc)))
-        else:
-            truth = ground_truth(recording, frame, index)
-            err = None
-            if truth is not None:
-                hand = model.with_side(truth_side(recording, index))
-                err = np.linalg.norm(result.joints - hand.forward_batch(truth[None])[0], axis=1)
-            out.append(FrameFit(index, fit=result, joint_error_mm=err))
+    for done, fitted in enumerate(
+        iter_fits(recording, indices, model, tracker, settings, hand_at, sides, truth), start=1
+    ):
+        out.append(fitted)
         if progress is not None:
             progress(done)
     return out
@@ -144,7 +178,10 @@ def fit_recording(
     tracker = Tracker(model, settings, calibrate=calibrate, sides=sides) if track else None
     started = time.perf_counter()
     report = None if progress is None else (lambda done: progress(done, total))
-    frames = fit_frames(recording, range(total), model, tracker, settings, report, hand_at, sides)
+    truth = GroundTruth.of(recording, path)
+    frames = fit_frames(
+        recording, range(total), model, tracker, settings, report, hand_at, sides, truth
+    )
     return file_content(path, frames, track, calibrate, settings, started)
 
 
@@ -199,6 +236,11 @@ def summarize(path, frames, results, errors, track, calibrate, settings, started
             "mean": round(float(err.mean()), 3),
             "fingertips": round(float(err[:, TIP_ROWS].mean()), 3),
         }
+        # what the errors were measured against: the frames' annotations, the recording's poses
+        sources = [f["joint_error_mm"]["truth"] for f in frames if "joint_error_mm" in f]
+        out["truth"] = {s: sources.count(s) for s in TRUTH_SOURCES}
+        if out["truth"]["annotation"]:
+            out["truth"]["annotations_file"] = annotations_path(path).name
     out["settings"] = settings.as_dict()
     return out
 
