@@ -36,6 +36,7 @@ from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -43,7 +44,13 @@ import orjson
 
 from handviz.files import write_atomic
 from handviz.fitting.quality import VERDICTS
-from handviz.model.parameters import PARAMETER_NAMES, ParameterError, prepare_theta
+from handviz.model.parameters import (
+    N_PARAMETERS,
+    PARAMETER_NAMES,
+    ParameterError,
+    check_theta,
+    prepare_theta,
+)
 
 ANNOTATIONS_VERSION = 1
 SUFFIX = ".poses.json"
@@ -136,6 +143,14 @@ def pose_array(theta: PoseLike, where: str = "") -> np.ndarray:
     """A pose in any of its shapes (name-keyed, 21 numbers, a preset's name), checked against
     the ranges; a bad one raises ParameterError naming the parameter (and ``where``)."""
     try:
+        if (
+            isinstance(theta, dict)
+            and tuple(theta) == PARAMETER_NAMES
+            and all(type(v) is float for v in theta.values())
+        ):  # as this module writes them: the 21 names in order (6x faster than the general way)
+            arr = np.fromiter(theta.values(), float, N_PARAMETERS)
+            check_theta(arr)
+            return arr
         return prepare_theta(theta)[0].copy()
     except ParameterError as exc:
         raise ParameterError(f"{where}{exc}", exc.parameter, exc.value) from None
@@ -150,7 +165,7 @@ def _freeze(pose: Annotation | FittedPose) -> None:
 
 
 def _theta_json(theta: np.ndarray) -> dict[str, float]:
-    return {n: float(v) for n, v in zip(PARAMETER_NAMES, theta, strict=True)}
+    return dict(zip(PARAMETER_NAMES, theta.tolist(), strict=True))
 
 
 @dataclass(frozen=True)
@@ -169,6 +184,11 @@ class Annotation:
         _freeze(self)
 
     def to_json(self) -> dict:
+        return dict(self._json)
+
+    @cached_property
+    def _json(self) -> dict:
+        """The file's object (made once: every write writes every annotation)."""
         return {
             "index": self.index,
             "theta": _theta_json(self.theta),
@@ -319,7 +339,7 @@ class _Content:
         history = self.history + ((entry,) if entry is not None else ())
         raw = {
             **self.raw,
-            "annotations": [annotations[i].to_json() for i in sorted(annotations)],
+            "annotations": [annotations[i]._json for i in sorted(annotations)],
             "fitted": [fitted[i].to_json() for i in sorted(fitted)],
             "history": list(history),
         }
@@ -463,10 +483,13 @@ class Annotations:
                 # writer's
                 for stale in self.path.parent.glob(f".{glob_escape(self.path.name)}.*.tmp"):
                     stale.unlink(missing_ok=True)
-                content, result = change(self._read())
+                # what this object read or wrote last is the file still, unless replaced since
+                current = self._content if self._stat() == self._stamp else self._read()
+                content, result = change(current)
                 if content is not None:
-                    data = orjson.dumps(content.raw, option=orjson.OPT_INDENT_2)
-                    write_atomic(self.path, data + b"\n")
+                    # compact: the history holds every pose written, and each write is a
+                    # whole file (indented, the file is 2.5 times the size)
+                    write_atomic(self.path, orjson.dumps(content.raw) + b"\n")
                     self._stamp, self._content = self._stat(), content
         return result
 
