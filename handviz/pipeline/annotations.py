@@ -239,13 +239,14 @@ class FittedPose:
     def to_json(self) -> dict:
         out = {
             "index": self.index,
-            "theta": None if self.theta is None else _theta_json(np.round(self.theta, 4)),
+            # unrounded, like everything here: what a reader gets is what the writer has
+            "theta": None if self.theta is None else _theta_json(self.theta),
             "side": self.side,
             "verdict": self.verdict,
             "reason": self.reason,
             "from": self.seed,
             "direction": self.direction,
-            "residual_mm": None if self.residual_mm is None else round(self.residual_mm, 3),
+            "residual_mm": self.residual_mm,
             "time": self.time,
         }
         if self.error is not None:
