@@ -369,8 +369,10 @@ class Annotations:
     the file holds now: they read it again when another writer has replaced it (a ``stat`` a
     call). Writes read it afresh under the lock, change it and replace it, and raise
     AnnotationError (frames), ParameterError (poses, naming the parameter) or OSError (the
-    folder) before anything is written. Thread-safe: one object may be used by many threads,
-    and many objects (in many processes) by one file.
+    folder) before anything is written. Thread-safe: one object may be used by many threads
+    (reads take no lock and never wait for a write; writes go one at a time), and many objects,
+    in many processes, by one file (the file lock). What reads return is a snapshot: dicts of
+    their own, poses that are read-only.
     """
 
     def __init__(self, path: str | Path, frames: int, recording: str = ""):
@@ -380,9 +382,11 @@ class Annotations:
         self.frames = frames
         self.recording = recording or self.path.name.removesuffix(SUFFIX)
         self.lock_path = self.path.with_name(f".{self.path.name}.lock")
-        self._lock = threading.RLock()
-        self._stamp: tuple | None = None
-        self._content = _Content.empty(self.recording, frames)
+        # (the file's stat, its content) as last read or written, replaced whole (atomically),
+        # so that reads take no lock and never wait for a write
+        self._state: tuple[tuple | None, _Content] = (None, _Content.empty(self.recording, frames))
+        self._reading = threading.Lock()  # one thread reads a replaced file, the others wait
+        self._writing = threading.Lock()  # this object's writes, one at a time
         self._fresh()
 
     @classmethod
@@ -402,25 +406,28 @@ class Annotations:
         return (st.st_ino, st.st_mtime_ns, st.st_size)
 
     def _read(self) -> _Content:
-        """The file as it is now (the caller holds the thread lock)."""
-        stamp = self._stat()
-        if stamp is None:
+        """The file as it is now, and its stat of the same open file (a writer may replace the
+        path meanwhile: the pair still belongs together)."""
+        try:
+            with open(self.path, "rb") as fh:
+                st = os.fstat(fh.fileno())
+                data = fh.read()
+        except FileNotFoundError:
             content = _Content.empty(self.recording, self.frames)
-        else:
-            try:
-                data = self.path.read_bytes()
-            except FileNotFoundError:  # removed between the stat and the read
-                stamp, content = None, _Content.empty(self.recording, self.frames)
-            else:
-                content = _Content.parse(data, self.path, self.frames)
-        self._stamp, self._content = stamp, content
+            self._state = (None, content)
+            return content
+        content = _Content.parse(data, self.path, self.frames)
+        self._state = ((st.st_ino, st.st_mtime_ns, st.st_size), content)
         return content
 
     def _fresh(self) -> _Content:
-        with self._lock:
-            if self._stat() != self._stamp:  # another writer replaced (or removed) the file
-                return self._read()
-            return self._content
+        """What the file holds now: as last seen, unless another writer replaced it since."""
+        stamp, content = self._state
+        if self._stat() == stamp:
+            return content
+        with self._reading:
+            stamp, content = self._state
+            return content if self._stat() == stamp else self._read()
 
     def annotations(self) -> dict[int, Annotation]:
         """The annotated frames' poses, by frame, in frame order."""
@@ -477,21 +484,24 @@ class Annotations:
     def _write(self, change) -> object:
         """Read-modify-write under the thread lock and the file lock: ``change(content)``
         returns (new content, or None for no change to write; what to return)."""
-        with self._lock:
+        with self._writing:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             with _exclusive(self.lock_path):
                 # under the lock nobody else is writing: temporary files left are a killed
                 # writer's
                 for stale in self.path.parent.glob(f".{glob_escape(self.path.name)}.*.tmp"):
                     stale.unlink(missing_ok=True)
-                # what this object read or wrote last is the file still, unless replaced since
-                current = self._content if self._stat() == self._stamp else self._read()
+                # what was read or written last is the file still, unless replaced since
+                stamp, current = self._state
+                if self._stat() != stamp:
+                    with self._reading:
+                        current = self._read()
                 content, result = change(current)
                 if content is not None:
                     # compact: the history holds every pose written, and each write is a
                     # whole file (indented, the file is 2.5 times the size)
                     write_atomic(self.path, orjson.dumps(content.raw) + b"\n")
-                    self._stamp, self._content = self._stat(), content
+                    self._state = (self._stat(), content)  # still ours: we hold the lock
         return result
 
     def _entry(self, action: str, **fields) -> dict:

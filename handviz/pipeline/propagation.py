@@ -152,67 +152,112 @@ class _Counter:
             self.report(self.done, self.total)
 
 
-def _track(
-    recording,
-    mark: Annotation,
-    order: list[int],
-    direction: str,
-    model: HandModel,
-    settings: FitSettings,
-    truth: GroundTruth,
-    segments: dict | None,
-    stop: threading.Event | None,
-    counter: _Counter,
-    hand_at: tuple[float, float] | None,
-    reached: str,
-) -> Pass:
-    """One pass from the annotation ``mark`` over the frames ``order``."""
-    hand = model.with_side(mark.side)
-    tracker = Tracker(hand, settings, initial_theta=mark.theta, sides=(mark.side,))
-    frames: list[FrameFit] = []
-    edge = "first" if direction == "backwards" else "last"
-    end, message = ("annotation", reached) if reached else ("end", f"reached the {edge} frame")
-    if stop is not None and stop.is_set():
-        end, message = "stopped", "stopped before it began"
-    else:
-        fits = iter_fits(recording, order, hand, tracker, settings, hand_at, None, truth, segments)
-        for frame in fits:
-            frames.append(frame)
-            counter.step()
-            if frame.fit is None:
-                end, message = "no hand", f"frame {frame.index}: no hand ({frame.error})"
-                break
-            if frame.fit.verdict != "ok":
-                reason = frame.fit.quality.reason if frame.fit.quality else ""
-                end = "doubtful"
-                message = f"frame {frame.index} is {frame.fit.verdict} ({reason}): stopped there"
-                break
-            if stop is not None and stop.is_set() and len(frames) < len(order):
-                end, message = "stopped", f"stopped after frame {frame.index}"
-                break
-        fits.close()
-    counter.drop(len(order) - len(frames))
-    return Pass(
-        mark.index, direction, tuple(frames), end, f"{direction} from {mark.index}: {message}"
-    )
+@dataclass
+class _Propagator:
+    """What every stretch of one call shares: where, with what, reporting to whom."""
 
+    annotations: Annotations
+    recording: object
+    model: HandModel
+    settings: FitSettings
+    counter: _Counter
+    stop: threading.Event | None
+    hand_at: tuple[float, float] | None
+    save: bool
 
-def _plan(annotations: Annotations, recording, start: int, backwards: bool):
-    n = len(recording)
-    if annotations.frames != n:
-        raise AnnotationError(
-            f"{annotations.path} holds annotations of {annotations.frames} frames; the recording "
-            f"has {n}"
+    def plan(self, start: int, backwards: bool) -> tuple[dict[int, Annotation], range, int | None]:
+        """The annotations now, the stretch from ``start`` that way, and its other end."""
+        n = len(self.recording)
+        if self.annotations.frames != n:
+            raise AnnotationError(
+                f"{self.annotations.path} holds annotations of {self.annotations.frames} "
+                f"frames; the recording has {n}"
+            )
+        start = check_frame(start, n, recording=self.annotations.recording)
+        marks = self.annotations.annotations()
+        if start not in marks:
+            raise AnnotationError(
+                f"frame {start} has no annotation to propagate from (annotated frames: "
+                f"{frame_ranges(marks) or 'none'})"
+            )
+        return (marks, *stretch_of(marks, start, backwards, n))
+
+    def run(self, marks, start: int, backwards: bool, stretch: range, other) -> Propagation:
+        wall, cpu = time.perf_counter(), time.thread_time()
+        direction = "backwards" if backwards else "forwards"
+        if not stretch:
+            return Propagation(start, direction, stretch, other, ())
+        truth = GroundTruth(self.recording, marks)
+        order = list(reversed(stretch)) if backwards else list(stretch)
+        # (from, frames in order, direction, the annotated frame at the far end)
+        ends = [(start, order, direction, other)]
+        if other is not None:  # both ends annotated: from the other one the other way too
+            ends.append((other, order[::-1], "forwards" if backwards else "backwards", start))
+        segments = {} if len(ends) > 1 and self.hand_at is None else None
+        passes: list[Pass] = []
+        for seed, frames, way, far in ends:
+            passes.append(self.track(marks[seed], frames, way, far, truth, segments))
+            if passes[-1].end == "stopped":
+                break
+        kept: dict[int, FrameFit] = {}
+        origin: dict[int, Pass] = {}
+        for p in passes:
+            for f in p.frames:
+                if f.index not in kept or better(kept[f.index], f) is f:
+                    kept[f.index], origin[f.index] = f, p
+        kept = dict(sorted(kept.items()))
+        stopped = any(p.end == "stopped" for p in passes)
+        result = Propagation(
+            start, direction, stretch, other, tuple(passes), kept, stopped,
+            time.perf_counter() - wall, time.thread_time() - cpu,
+        )  # fmt: skip
+        if self.save:
+            poses = [
+                fitted_pose(f, origin[i].seed, origin[i].direction, marks[origin[i].seed].side)
+                for i, f in kept.items()
+            ]
+            # a stretch fitted to its ends is all new: fits left there from before are stale
+            clear = () if stopped else stretch
+            self.annotations.set_fitted(poses, clear=clear, note=result.message())
+        return result
+
+    def track(self, mark: Annotation, order: list[int], direction: str, far: int | None,
+              truth: GroundTruth, segments: dict | None) -> Pass:  # fmt: skip
+        """One pass from the annotation ``mark`` over the frames ``order`` (towards the
+        annotated frame ``far``, or the recording's end)."""
+        hand = self.model.with_side(mark.side)
+        tracker = Tracker(hand, self.settings, initial_theta=mark.theta, sides=(mark.side,))
+        frames: list[FrameFit] = []
+        edge = "first" if direction == "backwards" else "last"
+        end, message = "end", f"reached the {edge} frame"
+        if far is not None:
+            end, message = "annotation", f"reached the annotated frame {far}"
+        stop = self.stop
+        if stop is not None and stop.is_set():
+            end, message = "stopped", "stopped before it began"
+        else:
+            fits = iter_fits(
+                self.recording, order, hand, tracker, self.settings,
+                hand_at=self.hand_at, truth=truth, segments=segments,
+            )  # fmt: skip
+            for frame in fits:
+                frames.append(frame)
+                self.counter.step()
+                if frame.fit is None:
+                    end, message = "no hand", f"frame {frame.index}: no hand ({frame.error})"
+                    break
+                if frame.fit.verdict != "ok":
+                    why = frame.fit.quality.reason if frame.fit.quality else "no quality"
+                    end, message = "doubtful", f"frame {frame.index} is {frame.fit.verdict} ({why})"
+                    break
+                if stop is not None and stop.is_set() and len(frames) < len(order):
+                    end, message = "stopped", f"stopped after frame {frame.index}"
+                    break
+            fits.close()
+        self.counter.drop(len(order) - len(frames))
+        return Pass(
+            mark.index, direction, tuple(frames), end, f"{direction} from {mark.index}: {message}"
         )
-    start = check_frame(start, n, recording=annotations.recording)
-    marks = annotations.annotations()
-    if start not in marks:
-        have = frame_ranges(marks) or "none"
-        raise AnnotationError(
-            f"frame {start} has no annotation to propagate from (annotated frames: {have})"
-        )
-    stretch, other = stretch_of(marks, start, backwards, n)
-    return marks, stretch, other
 
 
 def propagate(
@@ -235,62 +280,11 @@ def propagate(
     frame of each pass (then followed), as in :func:`~handviz.pipeline.fit_frames`. Raises
     AnnotationError for a frame out of range, one without an annotation, or annotations of
     another recording."""
-    marks, stretch, other = _plan(annotations, recording, start, backwards)
-    counter = _Counter(len(stretch) * (1 if other is None else 2), progress)
-    return _propagate(
-        annotations, recording, marks, start, backwards, stretch, other,
-        model or HandModel(), settings or FitSettings(), counter, stop, hand_at, save,
-    )  # fmt: skip
-
-
-def _propagate(
-    annotations, recording, marks, start, backwards, stretch, other, model, settings, counter,
-    stop, hand_at, save,
-) -> Propagation:  # fmt: skip
-    wall, cpu = time.perf_counter(), time.thread_time()
-    direction = "backwards" if backwards else "forwards"
-    if not stretch:
-        return Propagation(start, direction, stretch, other, ())
-    truth = GroundTruth(recording, marks)
-    order = list(reversed(stretch)) if backwards else list(stretch)
-    ends = [(start, order, direction)]
-    if other is not None:  # both ends annotated: from the other one the other way too
-        ends.append((other, order[::-1], "forwards" if backwards else "backwards"))
-    segments = {} if len(ends) > 1 and hand_at is None else None
-    passes: list[Pass] = []
-    for seed, frames, way in ends:
-        reached = None
-        if seed == start and other is not None:
-            reached = f"reached the annotated frame {other}"
-        elif seed != start:
-            reached = f"reached the annotated frame {start}"
-        passes.append(
-            _track(recording, marks[seed], frames, way, model, settings, truth, segments,
-                   stop, counter, hand_at, reached)
-        )  # fmt: skip
-        if passes[-1].end == "stopped":
-            break
-    kept: dict[int, FrameFit] = {}
-    origin: dict[int, Pass] = {}
-    for p in passes:
-        for f in p.frames:
-            chosen = better(kept[f.index], f) if f.index in kept else f
-            if chosen is f:
-                kept[f.index], origin[f.index] = f, p
-    kept = dict(sorted(kept.items()))
-    stopped = any(p.end == "stopped" for p in passes)
-    result = Propagation(
-        start, direction, stretch, other, tuple(passes), kept, stopped,
-        time.perf_counter() - wall, time.thread_time() - cpu,
-    )  # fmt: skip
-    if save:
-        poses = [
-            fitted_pose(f, origin[i].seed, origin[i].direction, marks[origin[i].seed].side)
-            for i, f in kept.items()
-        ]
-        # a stretch fitted to its ends is all new: fits left from before are stale
-        annotations.set_fitted(poses, clear=() if stopped else stretch, note=result.message())
-    return result
+    job = _Propagator(annotations, recording, model or HandModel(), settings or FitSettings(),
+                      _Counter(0, progress), stop, hand_at, save)  # fmt: skip
+    marks, stretch, other = job.plan(start, backwards)
+    job.counter.total = len(stretch) * (1 if other is None else 2)
+    return job.run(marks, start, backwards, stretch, other)
 
 
 def propagate_all(
@@ -311,18 +305,14 @@ def propagate_all(
     marks = annotations.annotations()
     if not marks:
         raise AnnotationError(f"{annotations.path}: no annotated frames to propagate from")
-    first = min(marks)
-    jobs = [(first, True)] + [(m, False) for m in marks]
-    plans = [(m, back, *_plan(annotations, recording, m, back)) for m, back in jobs]
-    total = sum(len(st) * (1 if other is None else 2) for _, _, _, st, other in plans)
-    counter = _Counter(total, progress)
-    model, settings = model or HandModel(), settings or FitSettings()
+    job = _Propagator(annotations, recording, model or HandModel(), settings or FitSettings(),
+                      _Counter(0, progress), stop, hand_at, save)  # fmt: skip
+    jobs = [(min(marks), True)] + [(m, False) for m in marks]
+    plans = [(start, back, *job.plan(start, back)) for start, back in jobs]
+    job.counter.total = sum(len(st) * (1 if other is None else 2) for *_, st, other in plans)
     out = []
     for start, back, marks_now, stretch, other in plans:
         if stop is not None and stop.is_set():
             break
-        out.append(
-            _propagate(annotations, recording, marks_now, start, back, stretch, other, model,
-                       settings, counter, stop, hand_at, save)
-        )  # fmt: skip
+        out.append(job.run(marks_now, start, back, stretch, other))
     return out
