@@ -365,14 +365,19 @@ class Annotations:
 
     ``frames``: the recording's number of frames (a file of another count is refused);
     ``recording``: its name, written into a new file. Opening reads the file if it exists and
-    writes nothing. Reads (:meth:`annotations`, :meth:`fitted`, :meth:`states`, ...) give what
-    the file holds now: they read it again when another writer has replaced it (a ``stat`` a
-    call). Writes read it afresh under the lock, change it and replace it, and raise
-    AnnotationError (frames), ParameterError (poses, naming the parameter) or OSError (the
-    folder) before anything is written. Thread-safe: one object may be used by many threads
-    (reads take no lock and never wait for a write; writes go one at a time), and many objects,
-    in many processes, by one file (the file lock). What reads return is a snapshot: dicts of
-    their own, poses that are read-only.
+    writes nothing.
+
+    Reads (:meth:`annotations`, :meth:`fitted`, :meth:`states`, ...) give what the file holds
+    now: they read it again when another writer has replaced it (a ``stat`` a call). What they
+    return is a snapshot: dicts of their own, poses that are read-only.
+
+    Writes read the file afresh under the lock, change it and replace it; they raise
+    AnnotationError (frames, or a file that cannot be written) or ParameterError (poses,
+    naming the parameter) before anything is written.
+
+    Thread-safe: one object may be used by many threads (reads take no lock and never wait
+    for a write; writes go one at a time), and many objects, in many processes, by one file
+    (the file lock).
     """
 
     def __init__(self, path: str | Path, frames: int, recording: str = ""):
@@ -484,25 +489,36 @@ class Annotations:
     def _write(self, change) -> object:
         """Read-modify-write under the thread lock and the file lock: ``change(content)``
         returns (new content, or None for no change to write; what to return)."""
-        with self._writing:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            with _exclusive(self.lock_path):
-                # under the lock nobody else is writing: temporary files left are a killed
-                # writer's
-                for stale in self.path.parent.glob(f".{glob_escape(self.path.name)}.*.tmp"):
-                    stale.unlink(missing_ok=True)
-                # what was read or written last is the file still, unless replaced since
-                stamp, current = self._state
-                if self._stat() != stamp:
-                    with self._reading:
-                        current = self._read()
-                content, result = change(current)
-                if content is not None:
-                    # compact: the history holds every pose written, and each write is a
-                    # whole file (indented, the file is 2.5 times the size)
-                    write_atomic(self.path, orjson.dumps(content.raw) + b"\n")
-                    self._state = (self._stat(), content)  # still ours: we hold the lock
+        with self._writing, self._writable(), _exclusive(self.lock_path):
+            # under the lock nobody else is writing: temporary files left are a killed
+            # writer's
+            for stale in self.path.parent.glob(f".{glob_escape(self.path.name)}.*.tmp"):
+                stale.unlink(missing_ok=True)
+            # what was read or written last is the file still, unless replaced since
+            stamp, current = self._state
+            if self._stat() != stamp:
+                with self._reading:
+                    current = self._read()
+            content, result = change(current)
+            if content is not None:
+                # compact: the history holds every pose written, and each write is a
+                # whole file (indented, the file is 2.5 times the size)
+                write_atomic(self.path, orjson.dumps(content.raw) + b"\n")
+                self._state = (self._stat(), content)  # still ours: we hold the lock
         return result
+
+    @contextmanager
+    def _writable(self) -> Iterator[None]:
+        """OSError (a folder that cannot be written, a full disk) as an AnnotationError that
+        says which file could not be written."""
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            yield
+        except OSError as exc:
+            raise AnnotationError(
+                f"{self.path}: cannot write the annotations: {exc.strerror or exc}"
+                f"{f' ({exc.filename})' if exc.filename else ''}"
+            ) from exc
 
     def _entry(self, action: str, **fields) -> dict:
         return {"time": now(), "writer": writer_id(), "action": action, **fields}

@@ -127,14 +127,28 @@ def test_two_threads_writing_at_once_lose_nothing(tmp_path):
         except Exception as exc:  # noqa: BLE001 - reported below, not lost in the thread
             errors.append(exc)
 
+    seen, done = [], threading.Event()
+
+    def reader() -> None:  # reads meanwhile: whole states, never going back
+        while not done.is_set():
+            revision, marks = shared.revision, shared.annotations()
+            seen.append(revision)
+            if len(marks) > 1 + 3 * 13 or revision < max(seen):
+                errors.append(AssertionError(f"read {len(marks)} poses at {revision}"))
+
     # one object shared by two threads, and a third thread with an object of its own
     threads = [threading.Thread(target=writer, args=(k, shared)) for k in (0, 1)]
     threads.append(threading.Thread(target=writer, args=(2, Annotations(shared.path, 40))))
+    watcher = threading.Thread(target=reader)
+    watcher.start()
     for t in threads:
         t.start()
     for t in threads:
         t.join()
+    done.set()
+    watcher.join()
     assert errors == []
+    assert len(set(seen)) > 3 and max(seen) <= 3 * writes  # it saw the writes go by
     check_nothing_lost(Annotations(shared.path, 40), writers=3, writes=writes)
 
 
@@ -259,6 +273,10 @@ def test_errors_name_the_problem(tmp_path):
     store.path.write_text(text)
     with pytest.raises(ParameterError, match="frame 1: parameter 'x' must be a number"):
         Annotations(store.path, 5)
+    store.lock_path.unlink()
+    store.lock_path.mkdir()  # the lock cannot be opened: the folder's fault, said as such
+    with pytest.raises(AnnotationError, match=r"fist.poses.json: cannot write the annotations"):
+        store.set(1, "fist")
     with pytest.raises(AnnotationError, match="frame 9 is out of range"):
         parse_frames("2-9", 5)
     assert parse_frames("0, 2-3", 5) == [0, 2, 3]
