@@ -164,6 +164,7 @@ class _Propagator:
     stop: threading.Event | None
     hand_at: tuple[float, float] | None
     save: bool
+    on_fit: Callable[[FrameFit], None] | None = None
 
     def plan(self, start: int, backwards: bool) -> tuple[dict[int, Annotation], range, int | None]:
         """The annotations now, the stretch from ``start`` that way, and its other end."""
@@ -242,6 +243,8 @@ class _Propagator:
             )  # fmt: skip
             for frame in fits:
                 frames.append(frame)
+                if self.on_fit is not None:
+                    self.on_fit(frame)
                 self.counter.step()
                 if frame.fit is None:
                     end, message = "no hand", f"frame {frame.index}: no hand ({frame.error})"
@@ -272,16 +275,22 @@ def propagate(
     stop: threading.Event | None = None,
     hand_at: tuple[float, float] | None = None,
     save: bool = True,
+    on_fit: Callable[[FrameFit], None] | None = None,
 ) -> Propagation:
     """Fit the stretch after (``backwards``: before) the annotated frame ``start`` of
     ``recording`` (an open :class:`~handviz.depth.recordings.Recording` whose annotations are
-    ``annotations``); see the module's docstring. ``save``: write the fits into the file's
-    fitted poses (one write, at the end). ``hand_at`` (u, v): the hand's pixel in the first
-    frame of each pass (then followed), as in :func:`~handviz.pipeline.fit_frames`. Raises
-    AnnotationError for a frame out of range, one without an annotation, or annotations of
-    another recording."""
+    ``annotations``); see the module's docstring. Returns what was done; ``save``: write the
+    fits into the file's fitted poses (one write, at the end).
+
+    ``progress(done, total)`` after each fit; ``on_fit(frame_fit)`` with each fit as it is
+    made, before ``progress`` (e.g. to show its verdict at once); ``stop``: set it (from any
+    thread) to end after the frame being fitted. Both callbacks run in the calling thread.
+    ``hand_at`` (u, v): the hand's pixel in the first frame of each pass (then followed), as
+    in :func:`~handviz.pipeline.fit_frames`. Raises AnnotationError for a frame out of range,
+    one without an annotation, or annotations of another recording.
+    """
     job = _Propagator(annotations, recording, model or HandModel(), settings or FitSettings(),
-                      _Counter(0, progress), stop, hand_at, save)  # fmt: skip
+                      _Counter(0, progress), stop, hand_at, save, on_fit)  # fmt: skip
     marks, stretch, other = job.plan(start, backwards)
     job.counter.total = len(stretch) * (1 if other is None else 2)
     return job.run(marks, start, backwards, stretch, other)
@@ -297,6 +306,7 @@ def propagate_all(
     stop: threading.Event | None = None,
     hand_at: tuple[float, float] | None = None,
     save: bool = True,
+    on_fit: Callable[[FrameFit], None] | None = None,
 ) -> list[Propagation]:
     """Every stretch of the recording: backwards from the first annotated frame, forwards
     from each (a stretch between two is fitted from both ends). ``progress`` counts over all
@@ -306,7 +316,7 @@ def propagate_all(
     if not marks:
         raise AnnotationError(f"{annotations.path}: no annotated frames to propagate from")
     job = _Propagator(annotations, recording, model or HandModel(), settings or FitSettings(),
-                      _Counter(0, progress), stop, hand_at, save)  # fmt: skip
+                      _Counter(0, progress), stop, hand_at, save, on_fit)  # fmt: skip
     jobs = [(min(marks), True)] + [(m, False) for m in marks]
     plans = [(start, back, *job.plan(start, back)) for start, back in jobs]
     job.counter.total = sum(len(st) * (1 if other is None else 2) for *_, st, other in plans)

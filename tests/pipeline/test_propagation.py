@@ -27,8 +27,10 @@ def test_propagation_stops_at_the_next_annotated_frame_and_fits_from_both_ends(f
     rec, store = opened(fist_npz)
     store.set(0, rec.theta[0])
     store.set(5, rec.theta[5])
-    calls = []
-    result = propagate(store, rec, 0, progress=lambda done, total: calls.append((done, total)))
+    calls, made = [], []
+    result = propagate(
+        store, rec, 0, progress=lambda done, total: calls.append((done, total)), on_fit=made.append
+    )
     assert result.stretch == range(1, 5) and result.other_end == 5
     forwards, backwards = result.passes
     assert (forwards.seed, forwards.direction, forwards.end) == (0, "forwards", "annotation")
@@ -36,6 +38,7 @@ def test_propagation_stops_at_the_next_annotated_frame_and_fits_from_both_ends(f
     assert [f.index for f in forwards.frames] == [1, 2, 3, 4]
     assert [f.index for f in backwards.frames] == [4, 3, 2, 1]
     assert calls == [(k, 8) for k in range(1, 9)]
+    assert made == [*forwards.frames, *backwards.frames]  # each fit as it was made
     # each frame keeps the more trusted of its two fits, and that one is in the file
     fitted = store.fitted()
     for i in range(1, 5):
