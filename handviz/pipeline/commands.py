@@ -106,9 +106,14 @@ def run(args: argparse.Namespace) -> int:
     n = len(recording)
     store = Annotations.beside(args.recording, n)
     name = Path(args.recording).name
-    acted = False
+    # every argument checked before anything is written
+    sets = [(parse_frames(frame, n, name), resolve_pose(pose)) for frame, pose in args.set or []]
+    remove = parse_frames(args.remove, n, name) if args.remove else None
+    accept = parse_frames(args.accept, n, name) if args.accept else None
+    start = _propagation_start(args.propagate, n, name) if args.propagate else None
+    if args.export is not None and args.export.suffix != ".npz":
+        raise AnnotationError(f"--export {args.export}: the copy is a native recording (.npz)")
     if args.from_fits:
-        acted = True
         found = poses_from_fit_file(args.from_fits, args.recording, n, ok_only=args.ok_only)
         replaced = sorted(found.poses.keys() & store.annotations().keys())
         store.set_many(found.poses, side=found.sides, source="fit file", detail=args.from_fits)
@@ -120,36 +125,42 @@ def run(args: argparse.Namespace) -> int:
         if replaced:
             line += f"; replaced the annotations of {frame_ranges(replaced)} (kept in the history)"
         print(line)
-    if args.set:
-        acted = True
-        poses = {}  # every --set checked before one write
-        for frame, pose in args.set:
-            value = resolve_pose(pose)
-            for i in parse_frames(frame, n, name):
+    if sets:
+        poses = {}
+        for frames, value in sets:
+            for i in frames:
                 # a preset bends the fingers of the frame's pose where it has one
                 poses[i] = preset_theta(value, store.pose(i)) if isinstance(value, str) else value
         store.set_many(poses, side=args.side, detail="command line")
         print(f"annotated frames {frame_ranges(poses)} ({args.side} hand)")
-    if args.remove:
-        acted = True
-        gone = store.remove(parse_frames(args.remove, n, name))
+    if remove is not None:
+        gone = store.remove(remove)
         print(f"removed the annotations of {frame_ranges(gone) or 'no frames (none there)'}")
-    if args.accept:
-        acted = True
-        made = store.accept(parse_frames(args.accept, n, name))
+    if accept is not None:
+        made = store.accept(accept)
         print(f"accepted the fitted poses of {frame_ranges(a.index for a in made)}")
-    if args.propagate:
-        acted = True
-        _propagate(args, store, recording)
+    if start is not None:
+        _propagate(args, store, recording, start)
     if args.export:
-        acted = True
         print(export_annotated(recording, store, args.export, fill=args.fill).message())
+    acted = args.from_fits or sets or remove or accept or start is not None or args.export
     if args.list or not acted:
         print(listing(store, name))
     return 0
 
 
-def _propagate(args, store, recording) -> None:
+def _propagation_start(text: str, n_frames: int, name: str) -> int | str:
+    """``--propagate``'s frame, or "all"."""
+    if text == "all":
+        return text
+    try:
+        start = int(text)
+    except ValueError:
+        raise AnnotationError(f"--propagate takes a frame number or 'all', got {text!r}") from None
+    return check_frame(start, n_frames, "--propagate: ", name)
+
+
+def _propagate(args, store, recording, start: int | str) -> None:
     from tqdm import tqdm
 
     stop = threading.Event()
@@ -167,25 +178,20 @@ def _propagate(args, store, recording) -> None:
     def interrupted(signum, frame) -> None:  # stop after this frame, keep what was fitted
         stop.set()
 
-    previous = signal.signal(signal.SIGINT, interrupted)
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, interrupted) if main_thread else None
     try:
-        if args.propagate == "all":
+        if start == "all":
             results = propagate_all(store, recording, progress=progress, stop=stop)
         else:
-            try:
-                start = int(args.propagate)
-            except ValueError:
-                raise AnnotationError(
-                    f"--propagate takes a frame number or 'all', got {args.propagate!r}"
-                ) from None
-            check_frame(start, len(recording), "--propagate: ", Path(args.recording).name)
             results = [
                 propagate(
                     store, recording, start, backwards=args.backwards, progress=progress, stop=stop
                 )
             ]
     finally:
-        signal.signal(signal.SIGINT, previous)
+        if main_thread:
+            signal.signal(signal.SIGINT, previous)
         if bar is not None:
             bar.close()
     for result in results:
