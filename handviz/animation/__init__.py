@@ -20,10 +20,12 @@ The layer above the model (the depth input, the viewer and the commands use it):
   (``.key`` is its index as given) and the problem.
 * The file (file.py): JSON ``{"version": 1, "fps": 30, "side": "right", "keys": [{"t": 0.0,
   "theta": {...}}, ...]}``; :func:`load_animation`, :func:`save_animation` (atomic),
-  :func:`animation_from_dict` / :func:`animation_to_dict` for the same object over other
-  channels (REST, the viewer).
+  :func:`parse_animation` (a file's content, e.g. an upload) and :func:`animation_json` (the
+  text saved), :func:`animation_from_dict` / :func:`animation_to_dict` for the same object over
+  other channels (REST, the viewer).
 * Exports: samples.py ``save_samples(anim, path)``, the poses at the frames as ``.npz``
-  (``theta`` (N, 21), ``times`` (N,), ``fps``, ``side``, ``parameter_names``) or ``.json``;
+  (``theta`` (N, 21), ``times`` (N,), ``fps``, ``side``, ``parameter_names``) or ``.json``,
+  ``samples_bytes(anim, ".npz")`` the same file's content;
   gltf.py ``animation_glb(anim, model=None) -> bytes`` and ``save_glb(anim, path, model=None)``,
   an animated GLB (16 nodes, one per primitive), ``sample_times(anim)`` its sample times (the
   frames and the keys) and ``node_transforms(anim, times, model=None)`` the nodes' transforms.
@@ -33,8 +35,10 @@ The layer above the model (the depth input, the viewer and the commands use it):
 
 from handviz.animation.file import (
     animation_from_dict,
+    animation_json,
     animation_to_dict,
     load_animation,
+    parse_animation,
     save_animation,
 )
 from handviz.animation.keyframes import DEFAULT_FPS, Animation, AnimationError, PoseLike
@@ -45,7 +49,9 @@ __all__ = [
     "AnimationError",
     "PoseLike",
     "animation_from_dict",
+    "animation_json",
     "animation_to_dict",
     "load_animation",
+    "parse_animation",
     "save_animation",
 ]

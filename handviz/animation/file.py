@@ -123,6 +123,19 @@ def animation_to_dict(animation: Animation) -> dict:
     }
 
 
+def parse_animation(text: str | bytes, name: str | Path) -> Animation:
+    """An animation from a file's content (e.g. an upload); :class:`AnimationError` names the
+    file (``name``), the key and the problem."""
+    try:
+        data = json.loads(text)
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise AnimationError(f"animation file {name} is not valid JSON: {exc}") from None
+    try:
+        return animation_from_dict(data)
+    except AnimationError as exc:
+        raise AnimationError(f"animation file {name}: {exc}", exc.key) from None
+
+
 def load_animation(path: str | Path) -> Animation:
     """Read an animation file; :class:`AnimationError` names the file, the key and the problem."""
     path = Path(path)
@@ -130,16 +143,14 @@ def load_animation(path: str | Path) -> Animation:
         text = path.read_text()
     except OSError as exc:
         raise AnimationError(f"cannot read animation file {path}: {exc.strerror}") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise AnimationError(f"animation file {path} is not valid JSON: {exc}") from None
-    try:
-        return animation_from_dict(data)
-    except AnimationError as exc:
-        raise AnimationError(f"animation file {path}: {exc}", exc.key) from None
+    return parse_animation(text, path)
+
+
+def animation_json(animation: Animation) -> str:
+    """The file's text (what :func:`save_animation` writes; e.g. for a download)."""
+    return json.dumps(animation_to_dict(animation), indent=1) + "\n"
 
 
 def save_animation(animation: Animation, path: str | Path) -> Path:
     """Write ``animation`` to ``path`` as JSON, atomically; returns the path."""
-    return write_atomic(path, json.dumps(animation_to_dict(animation), indent=1) + "\n")
+    return write_atomic(path, animation_json(animation))

@@ -45,15 +45,23 @@ def _npz_bytes(animation: Animation) -> bytes:
     return out.getvalue()
 
 
+def samples_bytes(animation: Animation, suffix: str) -> bytes:
+    """The content of the sampled poses' file of that suffix (``.npz`` or ``.json``), e.g. for a
+    download."""
+    suffix = suffix.lower()
+    if suffix == ".npz":
+        return _npz_bytes(animation)
+    if suffix == ".json":
+        return (json.dumps(samples_to_dict(animation)) + "\n").encode()
+    raise ValueError(f"sampled poses are written as {' or '.join(SAMPLE_FORMATS)}, not {suffix!r}")
+
+
 def save_samples(animation: Animation, path: str | Path) -> Path:
     """Write the poses at the animation's frames to ``path`` (``.npz`` or ``.json``, by its
     suffix) atomically; returns the path."""
     path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix == ".npz":
-        return write_atomic(path, _npz_bytes(animation))
-    if suffix == ".json":
-        return write_atomic(path, json.dumps(samples_to_dict(animation)) + "\n")
-    raise ValueError(
-        f"{path}: sampled poses are written as {' or '.join(SAMPLE_FORMATS)}, not {suffix!r}"
-    )
+    try:
+        data = samples_bytes(animation, path.suffix)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    return write_atomic(path, data)

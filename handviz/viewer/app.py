@@ -15,6 +15,7 @@ from typing import TypeVar
 import viser
 
 from handviz.model import HandModel
+from handviz.viewer.animate import AnimatePanel
 from handviz.viewer.backends import Backends
 from handviz.viewer.context import Panel, ViewerContext
 from handviz.viewer.export import ExportPanel
@@ -35,6 +36,7 @@ PANELS: tuple[type[Panel], ...] = (
     ViewPanel,
     FitPanel,
     TeachPanel,
+    AnimatePanel,
     ExportPanel,
 )
 
