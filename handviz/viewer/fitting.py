@@ -23,6 +23,7 @@ from handviz.viewer.context import Panel, ViewerContext
 from handviz.viewer.feeds import Feed, ViewFrame
 from handviz.viewer.fitjobs import FitJob, FitProcessLost, FitWorker, RunnerEvent, result_theta
 from handviz.viewer.session import reason
+from handviz.viewer.verdict import verdict_badge
 
 _TIPS = [JOINT_NAMES.index(tip) for tip in FINGERTIPS]
 
@@ -116,6 +117,8 @@ class FitPanel(Panel):
         )
         self.track = gui.add_checkbox("Track while playing", False, hint="Fit every new frame")
         self.status = gui.add_markdown("No fit yet.")
+        #: how far to trust the fit shown: its verdict, coloured, and the reason in words
+        self.verdict = gui.add_html("")
         self.tracking = gui.add_markdown("")
         with gui.add_folder("Ground truth"):
             self.truth = gui.add_checkbox("Show ground truth (ghost)", True)
@@ -197,6 +200,7 @@ class FitPanel(Panel):
         self._fitted = Fitted(job.frame_index, job.truth, theta)
         self.ctx.store.set(theta, "fit")
         self.status.content = status_text(job, result, wall_ms)
+        self.verdict.content = verdict_badge(result, job.frame_index)
         if job.kind == "track":
             self.stats.fitted()
             self.tracking.content = self._tracking_text(job)
@@ -225,6 +229,7 @@ class FitPanel(Panel):
         if isinstance(exc, FitProcessLost) and exc.reported:
             return  # the runner's "stopped" event told every tab
         self.status.content = f"Fit of frame {job.frame_index} failed: {reason(exc)}"
+        self.verdict.content = ""
         if job.kind == "fit" or isinstance(exc, FitProcessLost):
             self.ctx.notify(None, f"Fit of frame {job.frame_index} failed", reason(exc))
 

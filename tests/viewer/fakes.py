@@ -19,6 +19,7 @@ import trimesh
 
 from handviz import HandModel
 from handviz.depth.segmentation import HandSegment
+from handviz.fitting.quality import FitQuality
 from handviz.viewer.backends import Backends
 from handviz.viewer.fitjobs import FitJob, RunnerEvent, TrackContinuity
 
@@ -127,6 +128,7 @@ class FakeFitResult:
     residual_median_mm: float
     time_ms: float
     converged: bool
+    quality: FitQuality | None = None
 
 
 class FakeFitter:
@@ -134,7 +136,7 @@ class FakeFitter:
 
     It counts its calls (frame indices); ``gate`` (an Event) holds every fit until it is set,
     to test what happens meanwhile; ``turns`` (a semaphore, when given) lets one fit answer per
-    release.
+    release. ``quality`` (a FitQuality) goes with every answer when set.
     """
 
     def __init__(self, model: HandModel, recording: FakeRecording, delay: float = 0.0):
@@ -147,6 +149,7 @@ class FakeFitter:
         self.gate = threading.Event()
         self.gate.set()
         self.turns: threading.Semaphore | None = None
+        self.quality: FitQuality | None = None
         self._lock = threading.Lock()
 
     def __call__(self, points, model, depth=None, init=None) -> FakeFitResult:
@@ -161,7 +164,8 @@ class FakeFitter:
                 self.turns.acquire(timeout=30)
             time.sleep(self.delay)
             theta = np.asarray(frame.theta, dtype=float)
-            return FakeFitResult(theta, model.forward(theta).joint_array, 1.5, 1.2, 5.0, True)
+            joints = model.forward(theta).joint_array
+            return FakeFitResult(theta, joints, 1.5, 1.2, 5.0, True, self.quality)
         finally:
             with self._lock:
                 self.concurrent -= 1

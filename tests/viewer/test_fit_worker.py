@@ -215,6 +215,14 @@ def test_the_fitting_process_gets_what_handviz_fit_gets(model):
     finally:
         runner.close()
     np.testing.assert_allclose(there.theta, here.theta, atol=1e-9)
+    # and how far to trust it crosses the pipe with it
+    assert there.quality is not None and there.verdict == here.verdict
+    assert there.quality.reason == here.quality.reason
+    np.testing.assert_allclose(
+        [there.quality.model_on_data, there.quality.explained],
+        [here.quality.model_on_data, here.quality.explained],
+        atol=1e-6,
+    )
 
 
 def test_the_fitting_process_loads_the_compiled_kernels_before_the_first_job():
