@@ -195,16 +195,22 @@ def all_points(raw: Any) -> np.ndarray:
 
 def prepare_frame(
     raw: Any,
-    segment_hand: Callable[[Any], HandSegment],
+    segment_hand: Callable[..., HandSegment],
     hand_only: bool,
     max_points: int,
+    near: tuple[float, float] | None = None,
 ) -> Prepared:
-    """Cut the hand out where asked (a depth frame), and thin the points for drawing."""
-    if hand_only and hasattr(raw, "depth"):
+    """Cut the hand out where asked (a depth frame), and thin the points for drawing.
+
+    ``near`` (u, v): the pixel where the user said the hand is; the hand there is cut out
+    (``segment_hand(raw, near=near)``), whatever ``hand_only`` says.
+    """
+    if (hand_only or near is not None) and hasattr(raw, "depth"):
         try:
-            seg = segment_hand(raw)
+            seg = segment_hand(raw) if near is None else segment_hand(raw, near=near)
         except Exception as exc:  # no hand in this frame: show it whole, say why
-            return Prepared(thin(all_points(raw), max_points), None, f"no hand found: {exc}")
+            where = "found" if near is None else f"at the point ({near[0]:.0f}, {near[1]:.0f})"
+            return Prepared(thin(all_points(raw), max_points), None, f"no hand {where}: {exc}")
         hand = HandSegment(seg.points, seg.crop_depth, seg.bbox, seg.shape, seg.info)
         return Prepared(thin(hand.points, max_points), hand)
     return Prepared(thin(all_points(raw), max_points))

@@ -22,6 +22,7 @@ from handviz.model.fingers import FINGERTIPS, JOINT_NAMES
 from handviz.viewer.context import Panel, ViewerContext
 from handviz.viewer.feeds import Feed, ViewFrame
 from handviz.viewer.fitjobs import FitJob, FitProcessLost, FitWorker, RunnerEvent, result_theta
+from handviz.viewer.pointing import HandPointer
 from handviz.viewer.session import reason
 from handviz.viewer.verdict import verdict_badge
 
@@ -120,6 +121,7 @@ class FitPanel(Panel):
         #: how far to trust the fit shown: its verdict, coloured, and the reason in words
         self.verdict = gui.add_html("")
         self.tracking = gui.add_markdown("")
+        self.pointer = HandPointer(ctx)  # "the hand is here": a click on the points
         with gui.add_folder("Ground truth"):
             self.truth = gui.add_checkbox("Show ground truth (ghost)", True)
             self.truth_text = gui.add_markdown("_This source has no ground truth._")

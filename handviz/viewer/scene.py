@@ -23,6 +23,9 @@ from handviz.model.mesh import part_colour
 from handviz.model.parameters import N_PARAMETERS
 
 GHOST_COLOUR = (70, 90, 140)
+#: the marker of the point where the user said the hand is
+HAND_POINT_COLOUR = (230, 40, 160)
+HAND_POINT_RADIUS_MM = 6.0
 #: Rotation from the camera frame (x right, y down, z forward) to the world frame: 180 deg about x.
 CAMERA_TO_WORLD_WXYZ = (0.0, 1.0, 0.0, 0.0)
 
@@ -256,6 +259,14 @@ class SceneDrawing:
             visible=False,
         )
         self._cloud_count = 0
+        self.hand_point = scene.add_icosphere(
+            "/hand_point",
+            radius=HAND_POINT_RADIUS_MM,
+            color=HAND_POINT_COLOUR,
+            subdivisions=2,
+            visible=False,
+        )
+        self._hand_point: np.ndarray | None = None  # in the frame's world, without the offset
         self.cloud_apart = False
         self.points_hidden = False
         self.sensor = None
@@ -405,12 +416,31 @@ class SceneDrawing:
     def _cloud_offset(self) -> np.ndarray:
         return self.CLOUD_APART_OFFSET if self.cloud_apart else np.zeros(3)
 
+    def drawn_cloud(self) -> tuple[np.ndarray, np.ndarray]:
+        """(the points as drawn, none while hidden; the offset they are drawn at): what a
+        click can land on, and how to take it back to the frame's world."""
+        with self.lock:
+            drawn = self._cloud_drawn if self.cloud.visible else np.zeros((0, 3))
+            return drawn, self._cloud_offset()
+
+    def show_hand_point(self, point: np.ndarray | None) -> None:
+        """The marker at a point of the frame's world (drawn where its points are), or none."""
+        with self.lock:
+            self._hand_point = None if point is None else np.asarray(point, dtype=float)
+            with self.server.atomic():
+                if point is not None:
+                    self.hand_point.position = tuple(self._hand_point + self._cloud_offset())
+                self.hand_point.visible = point is not None
+            self.server.flush()
+
     def set_cloud_apart(self, apart: bool) -> None:
         with self.lock:
             moved = self._cloud_offset()
             self.cloud_apart = apart
             self.cloud.position = tuple(self._cloud_offset())
             self._cloud_drawn = self._cloud_drawn - moved + self._cloud_offset()
+            if self._hand_point is not None:
+                self.hand_point.position = tuple(self._hand_point + self._cloud_offset())
             self.server.flush()
 
     def set_points_hidden(self, hidden: bool) -> None:

@@ -8,9 +8,11 @@ tab is open the player plays nothing (``idle_without_tabs``): an idle server cos
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import traceback
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +21,7 @@ import viser
 
 from handviz.depth.sources import LIVE_SOURCE_NAMES
 from handviz.model.parameters import N_PARAMETERS
+from handviz.pipeline.frame import hand_pixel
 from handviz.viewer.backends import Backends
 from handviz.viewer.feeds import (
     DEFAULT_MAX_POINTS,
@@ -80,6 +83,15 @@ class Notices:
             self.notify(client, title, body)
 
 
+@dataclass(frozen=True)
+class HandAt:
+    """Where the user said the hand is: a pixel of a frame, and its world point (mm)."""
+
+    pixel: tuple[float, float]
+    point: np.ndarray
+    frame_index: int
+
+
 class Session:
     """The feed, the frame on screen and the home pose, shared by every tab."""
 
@@ -103,6 +115,8 @@ class Session:
         #: how frames are prepared (the View panel's options)
         self.hand_only = True
         self.max_points = DEFAULT_MAX_POINTS
+        #: where the user said the hand is (the Fit tab): frames are cut around it
+        self.hand_at: HandAt | None = None
         self._frame_listeners: list[FrameListener] = []
         self._feed_listeners: list[FeedListener] = []
         self._state_listeners: list[Callable[[], None]] = []
@@ -185,6 +199,7 @@ class Session:
         with self._cache_lock:
             self._cache, self._cache_feed, self._cache_bytes = {}, feed, 0
         self.feed = feed
+        self.hand_at = None  # another scene
         self._home_from(feed)
         self._tell(self._feed_listeners, feed, "")
         self.player.load(feed, play=play)
@@ -212,14 +227,16 @@ class Session:
 
     # -- frames ---------------------------------------------------------------------------
     def prepare(self, raw: Any, feed: Feed, index: int) -> Prepared:
-        """A frame cut and thinned as the View panel asks; a recording's are kept."""
-        key = (index, self.hand_only, self.max_points)
+        """A frame cut and thinned as the View panel asks (the hand at the point the user
+        gave, if any); a recording's are kept."""
+        at = self.hand_at
+        key = (index, self.hand_only, self.max_points, None if at is None else at.pixel)
         if not feed.live:
             with self._cache_lock:
                 kept = self._cache.get(key) if feed is self._cache_feed else None
             if kept is not None:
                 return kept
-        prepared = prepare_frame(raw, self._backends.segment_hand, key[1], key[2])
+        prepared = prepare_frame(raw, self._backends.segment_hand, key[1], key[2], key[3])
         if not feed.live:
             with self._cache_lock:
                 if feed is self._cache_feed and (
@@ -237,7 +254,48 @@ class Session:
         """Pause with ``frame`` on screen (a recording goes back to it if it moved on)."""
         self.player.pause_at(frame.index)
 
+    def point_at(self, pixel: tuple[float, float], point: np.ndarray) -> ViewFrame:
+        """The hand is at ``pixel`` (its world ``point``) of the frame on screen: that frame is
+        cut around it and shown again at once (so the next fit gets that hand), and each new
+        frame looks for the hand where the last one found it. A ValueError, and nothing
+        changed, when there is no frame with a depth image or no hand at that pixel."""
+        frame, feed = self.current, self.feed
+        if frame is None or feed is None:
+            raise ValueError("there is no frame on screen: open a recording or a source first")
+        if not hasattr(frame.raw, "depth"):
+            raise ValueError(
+                "this source's frames are points without a depth image: there is nothing to "
+                "cut around a point"
+            )
+        before = self.hand_at
+        self.hand_at = HandAt(tuple(float(c) for c in pixel), np.asarray(point), frame.index)
+        shown = self._show_again(frame, feed)
+        if shown.hand is None:
+            self.hand_at = before
+            self._show_again(frame, feed)
+            raise ValueError(shown.note)
+        return shown
+
+    def clear_hand_at(self) -> None:
+        """Forget the point: the segmentation finds the hand by itself again."""
+        self.hand_at = None
+        frame, feed = self.current, self.feed
+        if frame is not None and feed is not None:
+            self._show_again(frame, feed)
+
+    def _show_again(self, frame: ViewFrame, feed: Feed) -> ViewFrame:
+        p = self.prepare(frame.raw, feed, frame.index)
+        shown = dataclasses.replace(frame, points=p.points, hand=p.hand, note=p.note)
+        self._frame_arrived(shown)
+        return shown
+
     def _frame_arrived(self, frame: ViewFrame) -> None:
+        at = self.hand_at
+        if at is not None and frame.hand is not None and frame.index != at.frame_index:
+            # a new frame: look for the hand next where it is in this one
+            intr = frame.raw.intrinsics
+            centre = frame.hand.points.mean(axis=0)
+            self.hand_at = HandAt(hand_pixel(frame.hand, intr), centre, frame.index)
         self.current = frame
         self._tell(self._frame_listeners, frame)
 

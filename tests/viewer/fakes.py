@@ -18,7 +18,8 @@ import numpy as np
 import trimesh
 
 from handviz import HandModel
-from handviz.depth.segmentation import HandSegment
+from handviz.depth.camera import project
+from handviz.depth.segmentation import HandSegment, SegmentationError
 from handviz.fitting.quality import FitQuality
 from handviz.viewer.backends import Backends
 from handviz.viewer.fitjobs import FitJob, RunnerEvent, TrackContinuity
@@ -41,6 +42,8 @@ class FakeFrame:
     theta: np.ndarray
     cloud: np.ndarray
     intrinsics: Intrinsics = field(default_factory=Intrinsics)
+    #: the cloud's hands, when it has more than one (the first is the one found by itself)
+    hands: tuple[np.ndarray, ...] = ()
 
     @property
     def depth(self) -> np.ndarray:
@@ -91,6 +94,36 @@ class FakeRecording:
             if len(f.cloud) == len(points) and np.array_equal(f.cloud[:5], points[:5]):
                 return f
         raise KeyError("points of no frame of this recording")
+
+
+class TwoHandsRecording(FakeRecording):
+    """Frames of two hands side by side, moving right: the hand bending its index finger
+    (found by itself) on the left, a still open hand on the right (``other``)."""
+
+    def __init__(self, model: HandModel, n_frames: int = 6, n_points: int = 300, fps=30.0):
+        super().__init__(model, n_frames, n_points, fps)
+        other = np.zeros(21)
+        other[:3] = (180.0, -60.0, -500.0)
+        self.theta[:, 0] += 4.0 * np.arange(n_frames)  # the frames' truth moves with them
+        for f in self._frames:
+            drift = np.array([4.0 * f.index, 0.0, 0.0])
+            first = f.cloud + drift
+            second = surface_points(model, other, n_points, seed=100 + f.index) + drift
+            f.cloud = np.concatenate([first, second])
+            f.hands = (first, second)
+
+
+class PointsFitter:
+    """Keeps the points of every fit (frame index, points) and answers one pose."""
+
+    def __init__(self, model: HandModel, theta: np.ndarray | None = None):
+        self.theta = np.zeros(21) if theta is None else np.asarray(theta, dtype=float)
+        self.joints = model.forward(self.theta).joint_array
+        self.got: list[np.ndarray] = []
+
+    def __call__(self, points, model, depth=None, init=None) -> FakeFitResult:
+        self.got.append(np.asarray(points).copy())
+        return FakeFitResult(self.theta, self.joints, 1.0, 1.0, 5.0, True)
 
 
 class FakeSourceError(RuntimeError):
@@ -171,10 +204,21 @@ class FakeFitter:
                 self.concurrent -= 1
 
 
-def fake_segment(frame: FakeFrame) -> HandSegment:
-    """A segmentation that finds the hand in every point of a fake frame."""
+def fake_segment(frame: FakeFrame, near: tuple[float, float] | None = None) -> HandSegment:
+    """A segmentation that finds the hand in every point of a fake frame (its first hand when
+    it has several); ``near`` (u, v): the hand with a point seen within 30 px of that pixel."""
+    hands = frame.hands or (frame.cloud,)
+    hand = hands[0]
+    if near is not None:
+        gaps = []
+        for points in hands:
+            u, v, _ = project(points, frame.intrinsics)
+            gaps.append(np.hypot(u - near[0], v - near[1]).min())
+        if min(gaps) > 30.0:
+            raise SegmentationError(f"the point {tuple(near)} is on no surface")
+        hand = hands[int(np.argmin(gaps))]
     h, w = frame.depth.shape
-    return HandSegment(frame.cloud, np.zeros((h, w), np.float32), (0, 0, w, h), (h, w))
+    return HandSegment(hand, np.zeros((h, w), np.float32), (0, 0, w, h), (h, w))
 
 
 class InlineFitRunner:
