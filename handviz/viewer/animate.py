@@ -20,6 +20,9 @@ from handviz.viewer.context import Panel, ViewerContext
 from handviz.viewer.timeline import Timeline, key_labels
 
 NO_KEYS = "(no keys yet)"
+#: the time shown to 0.1 ms: a frame's time k / fps is a repeating decimal at 30 fps, and a
+#: scrub back to the shown time finds the same frame
+TIME_DECIMALS = 4
 
 #: the downloads: label -> (file name, content of the animation)
 EXPORTS: dict[str, tuple[str, Callable]] = {
@@ -125,7 +128,7 @@ class AnimatePanel(Panel):
         server = self.ctx.server
         with server.atomic():
             self.ctx.store.set(theta, source)
-            self.time.value = float(t)
+            self.time.value = round(float(t), TIME_DECIMALS)
         server.flush()
 
     def _on_time(self, event: viser.GuiEvent) -> None:

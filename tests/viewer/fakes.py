@@ -98,12 +98,12 @@ class FakeRecording:
 
 class TwoHandsRecording(FakeRecording):
     """Frames of two hands side by side, moving right: the hand bending its index finger
-    (found by itself) on the left, a still open hand on the right (``other``)."""
+    (found by itself), and left of it a still open hand."""
 
     def __init__(self, model: HandModel, n_frames: int = 6, n_points: int = 300, fps=30.0):
         super().__init__(model, n_frames, n_points, fps)
         other = np.zeros(21)
-        other[:3] = (180.0, -60.0, -500.0)
+        other[:3] = (-170.0, -60.0, -500.0)
         self.theta[:, 0] += 4.0 * np.arange(n_frames)  # the frames' truth moves with them
         for f in self._frames:
             drift = np.array([4.0 * f.index, 0.0, 0.0])
@@ -114,16 +114,17 @@ class TwoHandsRecording(FakeRecording):
 
 
 class PointsFitter:
-    """Keeps the points of every fit (frame index, points) and answers one pose."""
+    """Keeps the points of every fit and answers one pose (with ``quality``, when set)."""
 
     def __init__(self, model: HandModel, theta: np.ndarray | None = None):
         self.theta = np.zeros(21) if theta is None else np.asarray(theta, dtype=float)
         self.joints = model.forward(self.theta).joint_array
         self.got: list[np.ndarray] = []
+        self.quality: FitQuality | None = None
 
     def __call__(self, points, model, depth=None, init=None) -> FakeFitResult:
         self.got.append(np.asarray(points).copy())
-        return FakeFitResult(self.theta, self.joints, 1.0, 1.0, 5.0, True)
+        return FakeFitResult(self.theta, self.joints, 1.0, 1.0, 5.0, True, self.quality)
 
 
 class FakeSourceError(RuntimeError):
