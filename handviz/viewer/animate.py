@@ -17,7 +17,7 @@ from handviz.animation import AnimationError, animation_json, parse_animation
 from handviz.animation.gltf import animation_glb
 from handviz.animation.samples import samples_bytes
 from handviz.viewer.context import Panel, ViewerContext
-from handviz.viewer.timeline import Timeline, key_labels
+from handviz.viewer.timeline import PLAYING, Timeline, key_labels
 
 NO_KEYS = "(no keys yet)"
 #: the time shown to 0.1 ms: a frame's time k / fps is a repeating decimal at 30 fps, and a
@@ -127,7 +127,8 @@ class AnimatePanel(Panel):
         """The pose and the time together: one update for every tab."""
         server = self.ctx.server
         with server.atomic():
-            self.ctx.store.set(theta, source)
+            # playing and scrubbing are not edits: no undo step
+            self.ctx.store.set(theta, source, step=source != PLAYING)
             self.time.value = round(float(t), TIME_DECIMALS)
         server.flush()
 

@@ -19,7 +19,7 @@ import numpy as np
 from handviz.depth.segmentation import HandSegment
 from handviz.fitting.observation import SegmentedDepth
 from handviz.pipeline import segmented_depth
-from handviz.pipeline.recording import truth_side
+from handviz.pipeline.truth import recording_side
 from handviz.resources import resource_dir
 
 DEFAULT_MAX_POINTS = 20_000
@@ -103,7 +103,7 @@ class RecordingFeed:
     def truth_side(self, i: int) -> str:
         """The side of frame ``i``'s hand, as the recording's meta says (right if it does not:
         its ``side``, or each frame's in ``frames``)."""
-        return truth_side(self.recording, i)
+        return recording_side(self.recording, i)
 
     def close(self) -> None:
         close = getattr(self.recording, "close", None)

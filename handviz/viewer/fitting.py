@@ -240,7 +240,9 @@ class FitPanel(Panel):
     def _fit_done(self, job: FitJob, result: Any, wall_ms: float) -> None:
         theta = result_theta(result)
         self._fitted = Fitted(job.frame_index, job.truth, theta, job.truth_side)
-        self.ctx.store.set(theta, "fit")
+        # a fit is one step; so is a whole run of tracking (one undo goes back before it)
+        gesture = ("track", job.track_id) if job.kind == "track" else None
+        self.ctx.store.set(theta, "fit", gesture=gesture)
         self.status.content = status_text(job, result, wall_ms)
         self.verdict.content = verdict_badge(result, job.frame_index)
         if job.kind == "track":

@@ -223,7 +223,7 @@ class Session:
         self.home = np.zeros(N_PARAMETERS)
         self.home[:3] = wrist
         if not self._store.theta[3:].any():  # nobody has posed the hand yet
-            self._store.set(self.home, "home")
+            self._store.set(self.home, "home", step=False)  # not an edit
 
     # -- frames ---------------------------------------------------------------------------
     def prepare(self, raw: Any, feed: Feed, index: int) -> Prepared:

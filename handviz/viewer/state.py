@@ -11,8 +11,9 @@ history that all tabs share, unless the writer says otherwise:
   recording). Undo then goes back to the state before the last step; redo comes back to the
   state undo left.
 - ``gesture=key``: a change that continues the step of the change before it if that one had
-  the same key (one drag of a slider, one drag of a handle: many messages, one step). A change
-  with another key or none, and any undo or redo, ends the gesture.
+  the same key (one drag of a slider, one drag of a handle, one run of tracking: many
+  messages, one step). A change with another key or none, and any undo or redo, ends the
+  gesture.
 """
 
 from __future__ import annotations

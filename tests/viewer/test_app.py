@@ -126,6 +126,10 @@ def test_tracking_fits_new_frames_without_piling_up(make_app, model):
     assert len(fitter.calls) < 30 and fit.worker.dropped > 0
     assert fitter.calls[-1] == 29  # the newest frame was fitted last
     np.testing.assert_allclose(app.store.theta, rec.theta[29])
+    # placing the hand on the recording is no edit; the whole run of tracking is one step
+    assert app.store.history.undo_steps == 1
+    assert app.store.undo()
+    np.testing.assert_array_equal(app.store.theta, app.session.home)
 
 
 def test_failing_source_stops_with_a_notice_and_the_viewer_keeps_serving(make_app, model):

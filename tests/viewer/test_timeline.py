@@ -172,11 +172,18 @@ def test_the_animate_panel_is_one_timeline_for_every_tab(make_app, model):
         assert wait_until(lambda: app.store.value("pip_I") == 20.0)
         assert tab_a.wait(lambda p: p.value("Time (s)") == 0.0)
         # played from one tab, seen in both
+        steps, key_pose = app.store.history.undo_steps, app.store.theta
         tab_b.click("Play animation")
         assert tab_a.wait(lambda p: p.value("Time (s)") > 0.1, 5)
         assert tab_b.wait(lambda p: p.value("Time (s)") > 0.1, 5)
         tab_a.click("Pause animation")
         assert wait_until(lambda: not panel.timeline.playing)
+        # playing is no edit: no undo step, and undo goes back past it
+        assert not np.array_equal(app.store.theta, key_pose)
+        assert app.store.history.undo_steps == steps
+        assert app.store.undo()
+        # exactly the pose before the key was shown
+        np.testing.assert_array_equal(app.store.theta, preset_theta("fist", pose()))
     finally:
         tab_a.close()
         tab_b.close()
