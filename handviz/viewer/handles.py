@@ -59,6 +59,11 @@ _NO_LIMIT = ((-1e6, 1e6),) * 3
 _WRIST_TURN = tuple(PARAMETER_NAMES[ORIENTATION])  # yaw, pitch, roll
 
 
+def handle_scale(name: str) -> str:
+    """The :data:`SCALE_MM` entry of handle ``name``: "tip", "joint" or "palm"."""
+    return PALM if name == PALM else "tip" if name in FINGERTIPS else "joint"
+
+
 def follow_joint(
     model: HandModel, theta: np.ndarray, joint: str, target: Iterable[float], move_hand: bool
 ) -> IKResult:
@@ -149,10 +154,9 @@ class Handles:
         self.controls: dict[str, viser.TransformControlsHandle] = {}
         for name in (*JOINT_HANDLES, PALM):
             position, wxyz = poses[name]
-            kind = PALM if name == PALM else "tip" if name in FINGERTIPS else "joint"
             control = self.server.scene.add_transform_controls(
                 f"/handles/{name}",
-                scale=SCALE_MM[kind],
+                scale=SCALE_MM[handle_scale(name)],
                 line_width=3.0 if name == PALM else 2.0,
                 disable_rotations=name != PALM,
                 disable_sliders=name != PALM and name not in FINGERTIPS,

@@ -12,6 +12,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
+
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = [
     "--headless",
@@ -48,3 +50,44 @@ def chromium(playwright, viewport: dict, **options) -> Iterator:
             context.close()  # returns once Chromium has exited: nothing writes the profile after
     finally:
         shutil.rmtree(profile, ignore_errors=True)
+
+
+_NODE_POINTS = """([name, points]) => {
+  const m = window.__viserMutable, node = m.nodeRefFromName[name];
+  if (!node) return null;
+  m.camera.updateMatrixWorld();
+  node.updateMatrixWorld(true);
+  const V = m.camera.position.constructor, r = m.canvas.getBoundingClientRect();
+  return points.map(p => {
+    const v = new V(...p).applyMatrix4(node.matrixWorld).project(m.camera);
+    return [r.left + (v.x + 1) / 2 * r.width, r.top + (1 - v.y) / 2 * r.height];
+  });
+}"""
+
+
+def node_pixels(page, name: str, points) -> np.ndarray:
+    """Where points given in scene node ``name``'s own frame are on the page (page pixels, for
+    ``page.mouse``), through the page's three.js camera."""
+    got = page.evaluate(_NODE_POINTS, [name, [[float(v) for v in p] for p in points]])
+    if got is None:
+        raise LookupError(f"the page has no scene node {name!r}")
+    return np.array(got)
+
+
+def drag_handle(page, name: str, axis: int, pixels: float, steps: int = 10) -> None:
+    """Drag the arrow ``axis`` (0 x, 1 y, 2 z) of the viewer's handle ``name`` with the mouse,
+    as a person does: press on the arrow, move ``pixels`` along it on the screen in ``steps``
+    moves, let go."""
+    from handviz.viewer.handles import SCALE_MM, handle_scale
+
+    length = SCALE_MM[handle_scale(name)]
+    tip = np.zeros(3)
+    tip[axis] = 0.8 * length  # on the arrow's shaft, short of its cone
+    origin, grip = node_pixels(page, f"/handles/{name}", [np.zeros(3), tip])
+    direction = (grip - origin) / np.linalg.norm(grip - origin)
+    page.mouse.move(*grip)
+    page.mouse.down()
+    for k in range(1, steps + 1):
+        page.mouse.move(*(grip + direction * pixels * k / steps))
+        page.wait_for_timeout(60)  # a person's pace: each move one drag message
+    page.mouse.up()
