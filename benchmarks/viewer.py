@@ -4,6 +4,8 @@ Goals:
 - with no tab open, `handviz serve` on the demo uses under 1 % of a core; with one tab playing
   the demo, under 30 % (issue 16);
 - a slider change reaches the scene update on the server in under 10 ms (issue 6);
+- a handle's drag message reaches the hand's new placements on the server in under 10 ms
+  (p95; issue 13);
 - a 30 fps recording with 20k points a frame streams from the server at 30 frames per second.
 
 How it measures (no timed assertions; figures beside the goals):
@@ -16,6 +18,10 @@ How it measures (no timed assertions; figures beside the goals):
   placements are flushed to the clients; "round trip" is from the client's send to its receipt
   of the hand update.
   Measured idle and again while the recording streams.
+- drag: the same client drags the index fingertip's handle (a start, updates at 20 a second
+  along a path the finger can follow, an end). From the update message taken off the websocket
+  to the hand's new placements flushed, the inverse kinematics included; an update the drag
+  thread skipped for a newer one is counted, not timed.
 - streaming: an in-memory recording of 20k-point frames at 30 fps plays for a few seconds with
   a client (in its own process) connected: frames the player pushed per second, point-cloud
   updates the client received per second, the server's CPU share. Then the same with headless
@@ -25,10 +31,11 @@ How it measures (no timed assertions; figures beside the goals):
 - tracking: the demo tracked while it plays to one client: fits per second, frames skipped,
   and how many frames behind the playback each tracked fit came back.
 
-Run: python benchmarks/viewer.py [--seconds 8] [--no-browser]
+Run: python benchmarks/viewer.py [--seconds 8] [--no-browser]; the drag alone: --drag
 The README's pictures: python benchmarks/viewer.py --first-screen
 web_assets/img/viewer-first-screen.png, --screenshot web_assets/img/viewer-fitted.png (the
-demo's frame 20 fitted) and --teaching-screenshot web_assets/img/viewer-teaching.png
+demo's frame 20 fitted), --teaching-screenshot web_assets/img/viewer-teaching.png and
+--drag-screenshot docs/images/drag.png (a fingertip dragged with the mouse, every handle shown)
 """
 
 from __future__ import annotations
@@ -53,9 +60,11 @@ from handviz import HandModel  # noqa: E402
 from handviz.viewer.app import ViewerApp  # noqa: E402
 from handviz.viewer.feeds import RecordingFeed, demo_recordings  # noqa: E402
 from handviz.viewer.fitting import FitPanel  # noqa: E402
+from handviz.viewer.pose import PosePanel  # noqa: E402
+from handviz.viewer.scene import frame_client  # noqa: E402
 from handviz.viewer.teaching import TeachPanel  # noqa: E402
 from handviz.viewer.view import ViewPanel  # noqa: E402
-from tests.support.browser import CHROMIUM, chromium  # noqa: E402
+from tests.support.browser import CHROMIUM, chromium, drag_handle  # noqa: E402
 from tests.support.probe import Probe  # noqa: E402
 from tests.support.serve import cpu_share, serve_process  # noqa: E402
 
@@ -109,6 +118,17 @@ def slider_client(url: str, n: int) -> dict:
         time.sleep(0.05)
     probe.close()
     return {"round_ms": round_ms}
+
+
+def drag_client(url: str, path_json: str) -> dict:
+    """In its own process, like a browser tab: one drag of the index fingertip's handle along
+    ``path_json`` (a JSON list of positions, mm), 20 updates a second."""
+    probe = Probe(url)
+    probe.wait(lambda p: p.value("pip_I") is not None)
+    probe.drag("/handles/I_tip", json.loads(path_json), interval=0.05)
+    time.sleep(0.5)
+    probe.close()
+    return {}
 
 
 def stream_client(url: str, seconds: float) -> dict:
@@ -166,6 +186,48 @@ def measure_slider(app: ViewerApp, n: int = 120) -> tuple[list[float], list[floa
         app.scene.show_pose = show_pose
         handlers[_messages.GuiUpdateMessage].remove(stamp)
     return server_ms, result["round_ms"]
+
+
+def measure_drag(app: ViewerApp, model: HandModel, n: int = 200) -> tuple[list[float], int]:
+    """(server ms of each solved update, updates skipped) of one drag of ``n`` updates."""
+    arrivals: dict[tuple, float] = {}
+    timed: list[float] = []
+    handles = app.panel(PosePanel).handles
+
+    async def stamp(client_id, message: _messages.TransformControlsUpdateMessage) -> None:
+        arrivals.setdefault(tuple(message.position), time.perf_counter())
+
+    handlers = app.server._websock_server._incoming_handlers
+    handlers.setdefault(_messages.TransformControlsUpdateMessage, []).insert(0, stamp)
+    show_pose, drag_to = app.scene.show_pose, handles.drag_to
+    flushed: list[float] = []
+
+    def timed_show_pose(theta):
+        show_pose(theta)  # the store's first listener: the hand, placed and flushed
+        flushed.append(time.perf_counter())
+
+    def timed_drag_to(name, position, wxyz, drag=None):
+        flushed.clear()
+        changed = drag_to(name, position, wxyz, drag)
+        arrived = arrivals.get(tuple(float(v) for v in position))
+        if changed and flushed and arrived is not None:
+            timed.append((flushed[0] - arrived) * 1e3)
+        return changed
+
+    app.scene.show_pose, handles.drag_to = timed_show_pose, timed_drag_to
+    try:
+        theta = app.store.theta
+        tip = model.forward(theta).joints["I_tip"]
+        # back and forth, bending and straightening the finger; every position a new one
+        phase = np.abs(np.sin(np.arange(1, n + 1) * np.pi / 40.0))
+        path = [tip + [1e-4 * k, -30.0 * a, 35.0 * a] for k, a in enumerate(phase)]
+        client_result(run_client("drag", app.url, json.dumps(np.round(path, 6).tolist())))
+        handles.idle(10.0)
+    finally:
+        app.scene.show_pose, handles.drag_to = show_pose, drag_to
+        handlers[_messages.TransformControlsUpdateMessage].remove(stamp)
+    app.store.set(theta, "benchmark")
+    return timed, len(arrivals) - len(timed)
 
 
 def stream(app: ViewerApp, model: HandModel, seconds: float, browser: bool) -> dict:
@@ -391,9 +453,68 @@ def teaching_screenshot(path: Path) -> None:
         app.stop()
 
 
+def print_drag(server_ms: list[float], skipped: int) -> None:
+    print("handle drag -> hand update (inverse kinematics of the finger), one client:")
+    print(
+        f"  server        {percentiles(server_ms)}   goal p95 < 10 ms   ratio p95/goal "
+        f"{np.percentile(server_ms, 95) / 10:.2f}   ({len(server_ms)} updates timed, "
+        f"{skipped} skipped for a newer one)"
+    )
+
+
+def drag_figure() -> None:
+    """The drag latency alone, on an idle viewer (no recording)."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    print(f"load average {os.getloadavg()[0]:.2f} (2 cores shared)")
+    model = HandModel()
+    app = ViewerApp(model=model, port=free_port(), demo_dir=Path("/nonexistent"))
+    try:
+        app.store.set_values({"z": -500.0, "y": -60.0})
+        app.panel(PosePanel).handles.idle(30.0)
+        print_drag(*measure_drag(app, model))
+    finally:
+        app.stop()
+
+
+def drag_screenshot(path: Path) -> None:
+    """A fingertip's handle dragged with the mouse in headless Chromium: the index bent, every
+    joint's handle shown."""
+    from playwright.sync_api import sync_playwright
+
+    model = HandModel()
+    app = ViewerApp(model=model, port=free_port(), demo_dir=Path("/nonexistent"))
+    try:
+        pose = app.panel(PosePanel)
+        app.store.set_values(
+            {"z": -500.0, "pitch": 20.0, "yaw": -15.0, "pip_I": 20.0, "pip_M": 30.0}
+        )
+        pose.handle_choice.value = "every joint"
+        pose.handles.show("every joint")
+        with sync_playwright() as pw, chromium(pw, {"width": 1280, "height": 800}) as ctx:
+            page = _open_page(app.url, {}, ctx, "Pose", "/handles/I_tip")
+            for client in app.server.get_clients().values():
+                frame_client(client, app.scene.hand_extent(with_points=False), fill=0.6)
+            page.wait_for_timeout(3000)
+            # the index's sliders in sight, to see them follow
+            page.get_by_text("Pose tools", exact=True).click()
+            page.get_by_text("Index (I)", exact=True).click()
+            page.wait_for_timeout(1000)
+            # down the y arrow, towards the wrist: the finger curls to follow
+            drag_handle(page, "I_tip", axis=1, pixels=-90.0, steps=14)
+            pose.handles.idle(10.0)
+            page.wait_for_timeout(3000)
+            page.screenshot(path=str(path))
+        print(f"wrote {path}: {app.store.theta.round(1).tolist()}")
+    finally:
+        app.stop()
+
+
 def main() -> None:
     if len(sys.argv) > 2 and sys.argv[1] == "--client":
         kind, url, arg = sys.argv[2:5]
+        if kind == "drag":
+            print(json.dumps(drag_client(url, arg)))
+            return
         fn = slider_client if kind == "slider" else stream_client
         print(json.dumps(fn(url, int(arg) if kind == "slider" else float(arg))))
         return
@@ -410,7 +531,17 @@ def main() -> None:
     parser.add_argument(
         "--teaching-screenshot", type=Path, metavar="PNG", help="only write the teaching picture"
     )
+    parser.add_argument("--drag", action="store_true", help="only the drag latency figure")
+    parser.add_argument(
+        "--drag-screenshot", type=Path, metavar="PNG", help="only write the drag picture"
+    )
     args = parser.parse_args()
+    if args.drag:
+        drag_figure()
+        return
+    if args.drag_screenshot:
+        drag_screenshot(args.drag_screenshot)
+        return
     if args.first_screen:
         first_screen(args.first_screen)
         return
@@ -444,6 +575,7 @@ def main() -> None:
             f"{np.percentile(server_ms, 95) / 10:.2f}"
         )
         print(f"  round trip    {percentiles(round_ms)}   (client send -> client receipt)")
+        print_drag(*measure_drag(app, model))
         s = stream(app, model, args.seconds, browser=False)
         print("streaming 20k points a frame, 30 fps recording, protocol-level client:")
         print(

@@ -56,6 +56,8 @@ HANDLE_CHOICES = {
 SCALE_MM = {"tip": 20.0, "joint": 14.0, PALM: 45.0}
 #: transform controls limit the translation of one drag; far beyond any hand
 _NO_LIMIT = ((-1e6, 1e6),) * 3
+#: a drag's values are kept to this many decimals (of a degree, of a mm)
+DECIMALS = 6
 _WRIST_TURN = tuple(PARAMETER_NAMES[ORIENTATION])  # yaw, pitch, roll
 
 
@@ -294,11 +296,12 @@ class Handles:
         ``wxyz``) does; ``drag`` numbers the drag (its changes are one history step)."""
         model, theta = self.ctx.model, self.store.theta
         if name == PALM:
-            new = palm_pose(model, theta, wxyz, position)
-            changed = {p: new[INDEX[p]] for p in PARAMETER_NAMES[:6]}
+            new, names = palm_pose(model, theta, wxyz, position), PARAMETER_NAMES[:6]
         else:
             result = follow_joint(model, theta, name, position, self.move_hand)
-            changed = {p: result.theta[INDEX[p]] for p in result.free}
+            new, names = result.theta, result.free
+        # the solver's last bits off (a -1e-12 would show as -0.0; + 0.0 makes -0.0 a 0)
+        changed = {p: round(float(new[INDEX[p]]), DECIMALS) + 0.0 for p in names}
         self.solves += 1
         # only what the drag moves: a slider moved meanwhile in another tab keeps its value
         gesture = None if drag is None else ("drag", drag)
