@@ -10,7 +10,7 @@ import numpy as np
 
 from handviz.fitting.energies import build_energy
 from handviz.fitting.observation import check_points, observe
-from handviz.fitting.results import FitError, FitResult, make_result, trust
+from handviz.fitting.results import FitError, FitResult, make_result, most_trusted
 from handviz.fitting.search import global_search
 from handviz.fitting.settings import FitSettings
 from handviz.fitting.sides import mirror_depth, mirror_points, mirror_result, mirror_theta
@@ -44,7 +44,8 @@ def fit_frame(
     ``depth``: the segmented depth image with intrinsics (for the model-to-data term); without
     it the term uses an image made from the points. ``init``: a starting pose (mapping or 21
     values); None searches globally. ``sides``: the hands it may be, e.g. ("right", "left"):
-    each is fitted and the more trusted fit returned (by its quality verdict, then its energy).
+    each is fitted and the more trusted fit returned (by its quality verdict, then its energy;
+    a side in doubt is said, :func:`~handviz.fitting.results.most_trusted`).
     Raises FitError for an empty or tiny point cloud.
     """
     if sides is not None and len(sides) > 1:
@@ -52,7 +53,7 @@ def fit_frame(
             fit_frame(points, model.with_side(side), depth=depth, init=init, settings=settings)
             for side in sides
         ]
-        return min(fits, key=trust)
+        return most_trusted(fits, (settings or FitSettings()).quality.side_margin)
     if model.is_left:  # the right hand's fit of the mirrored frame (handviz.fitting.sides)
         start = None if init is None else mirror_theta(as_initial_pose(init))
         right = fit_frame(

@@ -18,7 +18,12 @@ ImageEvidence`, with the whole frame's depth around the hand):
 - ``explained``: the share of the hand's points within ``explained_mm`` of the model.
 
 The verdict's thresholds (:class:`QualitySettings`) were set on a development set of random
-scenes (``benchmarks/scenes.py --seed 11``, not the benchmark's own seed).
+scenes (``benchmarks/scenes.py --seed 11``, not the benchmark's own seed) and the 19 SR305
+frames. It is a trade-off, and the measures cannot see everything: on the development set
+(120 fitted scenes) 5 of the 30 fits over 30 mm were still called ok (a finger in a wrong
+basin, or the back of the hand for the palm, that the frame agrees with), and 5 of the 77
+within 15 mm doubtful; 17 of the 19 SR305 fits are ok. Raising ``min_explained`` to 0.98 calls
+no wrong fit ok, but 7 of the 19 SR305 fits doubtful.
 """
 
 from __future__ import annotations
@@ -59,11 +64,14 @@ class QualitySettings(Knobs):
     sample_px: float = 1.4
     min_sample_mm: float = 1.5
     # doubtful below / above these
-    min_model_on_data: float = 0.75
-    min_data_on_model: float = 0.7
-    max_free_space: float = 0.15
+    min_model_on_data: float = 0.8
+    min_data_on_model: float = 0.8
+    max_free_space: float = 0.2
     max_past_tips: float = 0.5
-    min_explained: float = 0.8
+    min_explained: float = 0.95
+    #: where a right and a left fit are both ok, the kept one's energy must be below this share
+    #: of the other's, else the side is in doubt (:func:`~handviz.fitting.results.most_trusted`)
+    side_margin: float = 0.8
     # failed below / above these
     fail_model_on_data: float = 0.45
     fail_data_on_model: float = 0.4

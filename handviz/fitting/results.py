@@ -4,7 +4,8 @@ the error for a frame that cannot be fitted."""
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -152,6 +153,30 @@ def trust(result: FitResult) -> tuple[int, float]:
     """What orders fits of one frame, most trusted first: the verdict, then the energy (the
     energies of two fits of the same points are comparable)."""
     return (_RANK[result.verdict], result.energy)
+
+
+def most_trusted(fits: Sequence[FitResult], side_margin: float) -> FitResult:
+    """The most trusted of fits of one frame (:func:`trust`). Where they are a right and a left
+    hand, both ok, and the kept one's energy is not below ``side_margin`` times the other's,
+    the side is in doubt (a flat hand seen from the front looks much like the other hand seen
+    from the back), and the kept fit says so: doubtful, with both energies in its reason."""
+    ranked = sorted(fits, key=trust)
+    best = ranked[0]
+    rival = next((f for f in ranked[1:] if f.side != best.side), None)
+    if (
+        rival is None
+        or best.quality is None
+        or best.verdict != "ok"
+        or rival.verdict != "ok"
+        or best.energy < side_margin * rival.energy
+    ):
+        return best
+    reason = (
+        f"the {best.side} and the {rival.side} hand fit about equally well (energies "
+        f"{best.energy:.3g} and {rival.energy:.3g}): the side is in doubt; say which hand it is"
+    )
+    quality = replace(best.quality, verdict="doubtful", reason=reason)
+    return replace(best, quality=quality)
 
 
 def make_result(

@@ -29,6 +29,7 @@ from handviz.fitting.results import (
     FitResult,
     is_failure,
     make_result,
+    most_trusted,
     residual_stats,
     trust,
 )
@@ -109,10 +110,10 @@ class Tracker:
         for side in self.sides:
             self.side = side
             result = self._update_side(points, depth)
-            tried.append((trust(result), result, self._state()))
+            tried.append((result, self._state()))
             self._restore(before=True)
-        _, result, state = min(tried, key=lambda t: t[0])
-        self._restore(state)
+        result = most_trusted([r for r, _ in tried], self.settings.quality.side_margin)
+        self._restore(next(state for r, state in tried if r.side == result.side))
         return result
 
     def _state(self) -> tuple:

@@ -9,6 +9,8 @@ import numpy as np
 
 from handviz import HandModel
 from handviz.fitting import FitSettings, Tracker, fit_frame
+from handviz.fitting.quality import FitQuality
+from handviz.fitting.results import FitResult, most_trusted
 from handviz.model.parameters import INDEX
 from tests.fitting.synthetic import KINECT, frame
 
@@ -77,3 +79,27 @@ def test_a_tracker_of_either_side_tracks_a_left_hand():
         errors.append(_joint_error(LEFT, result, theta))
     assert max(errors) < 15.0 and np.mean(errors[1:]) < 5.0
     np.testing.assert_allclose(tracker.previous, result.theta)
+
+
+def _fit(side: str, energy: float, verdict: str = "ok") -> FitResult:
+    quality = FitQuality(0.9, 0.9, 0.0, 0.0, 0.99, verdict, "the model and the frame agree")
+    return FitResult(
+        np.zeros(21), np.zeros((20, 3)), 1.0, 1.0, 5, 1.0, True, energy=energy,
+        quality=quality, side=side,
+    )  # fmt: skip
+
+
+def test_a_side_that_the_frame_barely_prefers_is_said_to_be_in_doubt():
+    # clearly better: kept as it is
+    kept = most_trusted([_fit("right", 10.0), _fit("left", 20.0)], side_margin=0.8)
+    assert (kept.side, kept.verdict) == ("right", "ok")
+    # about as good: the lower energy is kept, and it says the side is in doubt
+    kept = most_trusted([_fit("right", 10.0), _fit("left", 9.0)], side_margin=0.8)
+    assert (kept.side, kept.verdict) == ("left", "doubtful")
+    assert "right" in kept.quality.reason and "left" in kept.quality.reason
+    assert kept.energy == 9.0 and kept.quality.explained == 0.99
+    # a doubtful rival is no doubt about an ok fit; the verdict ranks before the energy
+    kept = most_trusted([_fit("right", 10.0), _fit("left", 9.5, "doubtful")], side_margin=0.8)
+    assert (kept.side, kept.verdict) == ("right", "ok")
+    # one side only: nothing to doubt
+    assert most_trusted([_fit("left", 3.0)], side_margin=0.8).verdict == "ok"
