@@ -1,14 +1,21 @@
 """Keyframe animations: sampling speed, the nearest-orientation search, and the 10 s GLB.
 
-Goals (issue 14): the GLB of a 10 s animation under 2 MB. Also printed: how fast a 10 s
-animation samples at 30 fps (with random keys, about a fifth of the slerped palm orientations
-are outside the ranges and take the nearest-orientation search), the search's cost per
-rotation, and the time to write the GLB.
-Run: python benchmarks/animation.py
+Goals (issue 14): the GLB of a 10 s animation under 2 MB; an animation of 10 keys plays at
+30 fps in the viewer with the server under 10 % of a core (one client, a protocol-level one in
+a process of its own, receiving the hand's updates). Also printed: how fast a 10 s animation
+samples at 30 fps (with random keys, about a fifth of the slerped palm orientations are outside
+the ranges and take the nearest-orientation search), the search's cost per rotation, and the
+time to write the GLB.
+Run: python benchmarks/animation.py [--seconds 10]
 """
 
 from __future__ import annotations
 
+import argparse
+import json
+import os
+import socket
+import subprocess
 import sys
 import tempfile
 import time
@@ -24,6 +31,7 @@ from handviz.animation import Animation  # noqa: E402
 from handviz.animation.gltf import sample_times, save_glb  # noqa: E402
 from handviz.model.orientation import palm_angles_batch  # noqa: E402
 from handviz.model.parameters import LOWER, UPPER  # noqa: E402
+from tests.support.probe import Probe  # noqa: E402
 
 
 def best_of(fn, repeats: int = 3) -> float:
@@ -35,14 +43,76 @@ def best_of(fn, repeats: int = 3) -> float:
     return best
 
 
-def random_animation(seed: int) -> Animation:
+def random_animation(seed: int, keys: int = 11) -> Animation:
+    """``keys`` random poses over 10 s."""
     rng = np.random.default_rng(seed)
     lo = np.where(np.isfinite(LOWER), LOWER, -150.0)
     hi = np.where(np.isfinite(UPPER), UPPER, 150.0)
-    return Animation(np.linspace(0, 10, 11), rng.uniform(lo, hi, (11, 21)), fps=30)
+    return Animation(np.linspace(0, 10, keys), rng.uniform(lo, hi, (keys, 21)), fps=30)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def hand_client(url: str, seconds: float) -> None:
+    """In its own process, like a browser tab: the hand's updates received per second."""
+    probe = Probe(url)
+    probe.wait(lambda p: p.value("pip_I") is not None)
+    time.sleep(1.0)
+    t0 = time.perf_counter()
+    time.sleep(seconds)
+    t1 = time.perf_counter()
+    updates = [u for u in probe.updates_of("/hand/cylinders") if t0 <= u.time < t1]
+    got = [u for u in updates if "batched_positions" in u.props]  # one a pose shown
+    probe.close()
+    print(json.dumps({"received_per_s": len(got) / (t1 - t0)}))
+
+
+def played_in_viewer(seconds: float) -> None:
+    """A 10-key animation played in a viewer without depth data, one client watching."""
+    from handviz.viewer.animate import AnimatePanel
+    from handviz.viewer.app import ViewerApp
+
+    with tempfile.TemporaryDirectory() as empty:
+        app = ViewerApp(port=free_port(), demo_dir=Path(empty))
+        env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+        client = subprocess.Popen(
+            [sys.executable, __file__, "--client", app.url, str(seconds)],
+            stdout=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        try:
+            timeline = app.panel(AnimatePanel).timeline
+            timeline.load(random_animation(2, keys=10))
+            timeline.set_loop(True)
+            timeline.play()
+            time.sleep(2.0)  # the client connects; the first blocks are sampled
+            shown0, cpu0, t0 = timeline.frames_shown, time.process_time(), time.perf_counter()
+            time.sleep(seconds)
+            wall = time.perf_counter() - t0
+            shown = (timeline.frames_shown - shown0) / wall
+            cpu = (time.process_time() - cpu0) / wall
+            out, _ = client.communicate(timeout=60 + seconds)
+            received = json.loads(out.strip().splitlines()[-1])["received_per_s"]
+        finally:
+            if client.poll() is None:
+                client.kill()
+            app.stop()
+    print(
+        f"played in the viewer (10 keys, 30 fps, one client): {shown:.1f} frames/s shown, "
+        f"{received:.1f} hand updates/s received; server {cpu * 100:.1f} % of a core "
+        f"(goal < 10 %: ratio {cpu / 0.10:.2f}) at load {os.getloadavg()[0]:.1f}"
+    )
 
 
 def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seconds", type=float, default=10.0)
+    args = p.parse_args()
     anim = random_animation(0)
     times = anim.frame_times()
     gaps = palm_angles_batch(anim._slerp(times))[1]
@@ -73,6 +143,7 @@ def main() -> None:
                 f"GLB of 10 s ({name}): {size / 1e6:.3f} MB ({len(sample_times(anim))} samples, "
                 f"goal < 2 MB: {2e6 / size:.1f}x under) written in {t:.2f} s"
             )
+    played_in_viewer(args.seconds)
 
 
 def presets() -> Animation:
@@ -81,4 +152,7 @@ def presets() -> Animation:
 
 
 if __name__ == "__main__":
-    main()
+    if len(sys.argv) > 3 and sys.argv[1] == "--client":
+        hand_client(sys.argv[2], float(sys.argv[3]))
+    else:
+        main()
