@@ -16,6 +16,7 @@ import viser
 
 from handviz.model import HandModel
 from handviz.viewer.animate import AnimatePanel
+from handviz.viewer.annotate import AnnotatePanel
 from handviz.viewer.backends import Backends
 from handviz.viewer.context import Panel, ViewerContext
 from handviz.viewer.export import ExportPanel
@@ -37,6 +38,7 @@ PANELS: tuple[type[Panel], ...] = (
     FitPanel,
     TeachPanel,
     AnimatePanel,
+    AnnotatePanel,
     ExportPanel,
 )
 

@@ -83,9 +83,10 @@ class RecordingFeed:
 
     live = False
 
-    def __init__(self, recording: Any, name: str):
+    def __init__(self, recording: Any, name: str, path: Path | None = None):
         self.recording = recording
         self.name = name
+        self.path = path  # where it was opened from (its annotations are kept by it)
         self.n_frames = len(recording)
         self.fps = float(getattr(recording, "fps", 30.0) or 30.0)
         theta = getattr(recording, "theta", None)

@@ -182,7 +182,7 @@ class Session:
         except Exception as exc:
             self._notices.keep(f"Recording not loaded: {path}", reason(exc))
             return False
-        self.load_feed(RecordingFeed(recording, Path(path).name), play)
+        self.load_feed(RecordingFeed(recording, Path(path).name, Path(path)), play)
         return True
 
     def open_source(self, name: str) -> bool:
