@@ -15,7 +15,14 @@ file's write). Fitting speed is given as in benchmarks/fit.py (1 / the median fi
 and as throughput (fits / all fitting CPU time, the slow frames included), for propagation
 and for plain tracking (``fit_frames`` with a tracker started from frame 0's true pose) of the
 same frames. Joint errors are against the recordings' own poses.
-Run: python benchmarks/annotate.py [--frames N]
+The viewer's responsiveness while it propagates (``--viewer``): the Annotate tab of a viewer
+propagates the demo random_walk.npz (first and last frames annotated) over and over in its
+thread while a protocol-level client in its own process moves a pose slider 20 times a second
+(benchmarks/viewer.py's slider client); the round trip (client send -> client receipt of the
+hand's update), idle and while propagating, and the propagation's fits per second meanwhile.
+``--screenshot PATH``: the Annotate tab in headless Chromium, open_to_fist partly annotated and
+propagated (docs/images/annotate.png).
+Run: python benchmarks/annotate.py [--frames N] | --viewer | --screenshot PATH
 """
 
 from __future__ import annotations
@@ -27,7 +34,9 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import shutil  # noqa: E402
+import sys  # noqa: E402
 import tempfile  # noqa: E402
+import threading  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -42,6 +51,7 @@ from handviz.pipeline.annotations import Annotations  # noqa: E402
 from handviz.pipeline.propagation import propagate  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
 DEMOS = ("open_to_fist", "wrist_rotation", "random_walk")
 
 
@@ -157,10 +167,132 @@ def report(what: str, fits: int, cpu: float, wall: float, seg: Timed, fit: Timed
     return fps
 
 
+def annotating_viewer(path: Path):
+    """A viewer (the real backends) with the recording at ``path`` open, paused, and its
+    Annotate panel."""
+    from benchmarks.viewer import free_port
+    from handviz.viewer.annotate import AnnotatePanel
+    from handviz.viewer.app import ViewerApp
+
+    app = ViewerApp(port=free_port(), demo_dir=Path(path).parent / "no-demo")
+    app.session.open_recording(path, play=False)
+    while app.session.current is None:
+        time.sleep(0.05)
+    return app, app.panel(AnnotatePanel)
+
+
+def go_to(app, index: int) -> None:
+    app.player.pause_at(index)
+    while app.session.current.index != index:
+        time.sleep(0.02)
+
+
+def annotate_frame(app, panel, index: int) -> None:
+    """As a person does: go to the frame, pose the hand (its true pose), set it."""
+    go_to(app, index)
+    app.store.set(app.session.feed.truth(index), "slider")
+    panel.set_ground_truth()
+
+
+def viewer_figures() -> None:
+    """The GUI round trip while the Annotate tab propagates (see the module's docstring)."""
+    from benchmarks.viewer import client_result, percentiles, run_client
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(shutil.copy(REPO / "demo_data" / "random_walk.npz", tmp))
+        app, panel = annotating_viewer(path)
+        try:
+            n = len(app.session.feed.recording)
+            annotate_frame(app, panel, n - 1)
+            annotate_frame(app, panel, 0)
+            idle = client_result(run_client("slider", app.url, "100"))["round_ms"]
+            panel.direction.value = "forwards"
+            done = threading.Event()
+            fits, runs, started = [0], [0], time.perf_counter()
+
+            def again() -> None:  # propagate over and over until the client is done
+                while not done.is_set():
+                    panel.start_propagation()
+                    panel.wait_propagation(600)
+                    fits[0] += 2 * (n - 2)
+                    runs[0] += 1
+
+            worker = threading.Thread(target=again)
+            worker.start()
+            time.sleep(1.0)
+            busy = client_result(run_client("slider", app.url, "100"))["round_ms"]
+            done.set()
+            panel.stop_propagation()
+            worker.join()
+            seconds = time.perf_counter() - started
+            print(f"== the viewer propagating {path.name} ({n} frames, both ends annotated)")
+            print(f"  slider round trip, idle          {percentiles(idle)}")
+            print(f"  slider round trip, propagating   {percentiles(busy)}")
+            line(
+                "  p95 propagating / p95 idle",
+                np.percentile(busy, 95) / np.percentile(idle, 95),
+                "x",
+            )
+            print(
+                f"  propagation meanwhile: {runs[0]} runs (the last stopped), about "
+                f"{fits[0] / seconds:.0f} fits/s of the viewer's thread"
+            )
+        finally:
+            app.stop()
+
+
+def screenshot(out: Path) -> None:
+    """The Annotate tab: open_to_fist with frames 0, 45 and 70 annotated, 0 -> 45 propagated
+    (both ends) and 70 forwards, paused on frame 30."""
+    from playwright.sync_api import sync_playwright
+
+    from tests.support.browser import chromium
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(shutil.copy(REPO / "demo_data" / "open_to_fist.npz", tmp))
+        app, panel = annotating_viewer(path)
+        try:
+            for index in (70, 45, 0):
+                annotate_frame(app, panel, index)
+            panel.start_propagation()
+            panel.wait_propagation(600)
+            go_to(app, 70)
+            panel.start_propagation()
+            panel.wait_propagation(600)
+            go_to(app, 30)
+            viewport = {"width": 1280, "height": 820}
+            with sync_playwright() as pw, chromium(pw, viewport) as ctx:
+                page = ctx.new_page()
+                page.set_default_timeout(180_000)
+                page.goto(app.url)
+                page.wait_for_function(
+                    "() => window.__viserMutable && window.__viserMutable.nodeRefFromName['/cloud']"
+                )
+                page.wait_for_timeout(1500)
+                page.evaluate(
+                    """() => document.querySelectorAll('.mantine-Notification-root button')
+                    .forEach(b => b.click())"""
+                )
+                page.get_by_role("tab", name="Annotate").click()
+                page.wait_for_timeout(4000)
+                page.screenshot(path=str(out))
+            print(panel.where.content)
+            print(panel.progress_text.content)
+            print(f"wrote {out}")
+        finally:
+            app.stop()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=None, help="only the first N of each demo")
+    ap.add_argument("--viewer", action="store_true", help="the viewer's round trip meanwhile")
+    ap.add_argument("--screenshot", type=Path, metavar="PATH", help="the Annotate tab's picture")
     args = ap.parse_args()
+    if args.viewer:
+        return viewer_figures()
+    if args.screenshot:
+        return screenshot(args.screenshot)
     settings = FitSettings()
     with tempfile.TemporaryDirectory() as tmp:
         paths = []

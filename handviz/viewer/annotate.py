@@ -140,17 +140,22 @@ def strip_html(states: list[str], current: int | None = None) -> str:
     """Each frame's state as a row of coloured cells (the frame on screen marked below it),
     with a legend that counts them. Cells carry ``data-frames`` and ``data-state``."""
     n = len(states)
-    cells = []
-    for frames, state in strip_cells(states):
+    cells, marker, grouped = [], "", strip_cells(states)
+    for k, (frames, state) in enumerate(grouped):
         here = current is not None and current in frames
         label = frame_ranges(frames)
-        mark = "box-shadow:inset 0 -4px 0 #212529;" if here else ""
         cells.append(
             f'<div class="handviz-frame" data-frames="{label}" data-state="{state}"'
             f'{" data-current" if here else ""} title="frame {label}: {state}" '
-            f'style="flex:1 1 0;min-width:1px;height:18px;background:{STATE_COLOURS[state]};'
-            f'{mark}"></div>'
+            f'style="flex:1 1 0;min-width:1px;height:18px;background:{STATE_COLOURS[state]}">'
+            "</div>"
         )
+        if here:  # a triangle under the cell of the frame on screen
+            left = 100.0 * (k + 0.5) / len(grouped)
+            marker = (
+                f'<div style="position:absolute;left:{left:.3f}%;top:-3px;'
+                'transform:translateX(-50%);color:#212529;font-size:11px">▲</div>'
+            )
     counts = {s: states.count(s) for s in STATES}
     legend = " ".join(
         f'<span style="white-space:nowrap"><span style="display:inline-block;width:9px;'
@@ -158,12 +163,13 @@ def strip_html(states: list[str], current: int | None = None) -> str:
         "</span>"
         for s in STATES
     )
-    where = "" if current is None else f"frame {current} ▲ marked · "
+    where = "" if current is None else f"frame {current} (▲) · "
     return (
         '<div class="handviz-strip" style="margin:0 0.5em;font-size:0.8em;line-height:1.4">'
         '<div style="display:flex;gap:1px;border:1px solid #adb5bd">' + "".join(cells) + "</div>"
-        '<div style="display:flex;justify-content:space-between;color:#868e96">'
-        f"<span>0</span><span>{where}{n} frames</span><span>{n - 1}</span></div>"
+        '<div style="position:relative;display:flex;justify-content:space-between;'
+        f'color:#868e96">{marker}<span>0</span><span>{where}{n} frames</span>'
+        f"<span>{n - 1}</span></div>"
         f"<div>{legend}</div></div>"
     )
 
@@ -289,12 +295,7 @@ class AnnotatePanel(Panel):
         with self._lock:
             self.opened, self._live, self._drawn, self._loaded = opened, {}, None, None
         if opened is not None:
-            marks = opened.annotations.annotations()
-            note = (
-                f"Annotations of **{feed.name}** in `{opened.place.path}` ({opened.place.why}): "
-                f"{len(marks)} annotated frame{'s' if len(marks) != 1 else ''}"
-                + (f" ({frame_ranges(marks)})" if marks else "")
-            )
+            note = f"Annotations of **{feed.name}** in `{opened.place.path}` ({opened.place.why})"
             self.frame.max = max(feed.n_frames - 1, 1)
             self.export_to.value = str(
                 opened.place.path.with_name(f"{Path(feed.name).stem}.annotated.npz")

@@ -184,7 +184,7 @@ def test_reopening_the_recording_loads_its_annotations(make_app, fist_npz):
     theta = app.store.theta
     app.stop()
     app, panel = opened(make_app, fist_npz)
-    assert cells(panel)[5] == "annotated" and "1 annotated frame (5)" in panel.where.content
+    assert cells(panel)[5] == "annotated" and "annotated 1" in panel.strip.content
     go_to(app, 5)
     assert wait_until(lambda: np.array_equal(app.store.theta, theta))
 
