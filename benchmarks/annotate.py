@@ -214,7 +214,7 @@ def viewer_figures() -> None:
                 while not done.is_set():
                     panel.start_propagation()
                     panel.wait_propagation(600)
-                    fits[0] += 2 * (n - 2)
+                    fits[0] += sum(r.fits for r in panel.result or ())
                     runs[0] += 1
 
             worker = threading.Thread(target=again)
@@ -234,8 +234,8 @@ def viewer_figures() -> None:
                 "x",
             )
             print(
-                f"  propagation meanwhile: {runs[0]} runs (the last stopped), about "
-                f"{fits[0] / seconds:.0f} fits/s of the viewer's thread"
+                f"  propagation meanwhile: {runs[0]} runs (the last stopped), "
+                f"{fits[0]} fits, {fits[0] / seconds:.0f} fits/s in the viewer's thread"
             )
         finally:
             app.stop()

@@ -153,8 +153,8 @@ def strip_html(states: list[str], current: int | None = None) -> str:
         if here:  # a triangle under the cell of the frame on screen
             left = 100.0 * (k + 0.5) / len(grouped)
             marker = (
-                f'<div style="position:absolute;left:{left:.3f}%;top:-3px;'
-                'transform:translateX(-50%);color:#212529;font-size:11px">▲</div>'
+                f'<div style="position:absolute;left:{left:.3f}%;top:-4px;'
+                'transform:translateX(-50%);color:#212529;font-size:11px;line-height:1">▲</div>'
             )
     counts = {s: states.count(s) for s in STATES}
     legend = " ".join(
@@ -167,9 +167,9 @@ def strip_html(states: list[str], current: int | None = None) -> str:
     return (
         '<div class="handviz-strip" style="margin:0 0.5em;font-size:0.8em;line-height:1.4">'
         '<div style="display:flex;gap:1px;border:1px solid #adb5bd">' + "".join(cells) + "</div>"
-        '<div style="position:relative;display:flex;justify-content:space-between;'
-        f'color:#868e96">{marker}<span>0</span><span>{where}{n} frames</span>'
-        f"<span>{n - 1}</span></div>"
+        f'<div style="position:relative;height:9px">{marker}</div>'
+        '<div style="display:flex;justify-content:space-between;color:#868e96">'
+        f"<span>0</span><span>{where}{n} frames</span><span>{n - 1}</span></div>"
         f"<div>{legend}</div></div>"
     )
 
@@ -215,6 +215,8 @@ class AnnotatePanel(Panel):
         self._job: threading.Thread | None = None
         self._stop_job = threading.Event()
         self._last_progress = 0.0
+        #: what the last propagation did (None while one runs, or if it failed)
+        self.result: list[Propagation] | None = None
 
         self.where = gui.add_markdown("_Open a recording to annotate it._")
         self.frame = gui.add_slider(
@@ -458,9 +460,11 @@ class AnnotatePanel(Panel):
         return not self.propagating
 
     def _run_job(self, opened: Opened, run: Callable, what: str) -> None:
+        self.result = None
         try:
             result = run()
-            text = propagation_text(result if isinstance(result, list) else [result])
+            self.result = result if isinstance(result, list) else [result]
+            text = propagation_text(self.result)
         except Exception as exc:  # a failing propagation says so; the viewer stays up
             traceback.print_exc()
             text = f"**Propagation failed:** {html.escape(reason(exc))}"
