@@ -17,6 +17,7 @@ from handviz.pipeline.annotations import (
     Annotations,
     FittedPose,
     annotations_path,
+    annotations_place,
 )
 from handviz.pipeline.export import export_annotated
 from handviz.pipeline.frame import fit_depth_frame, fit_segment, hand_pixel, segmented_depth
@@ -44,6 +45,7 @@ __all__ = [
     "Propagation",
     "Truth",
     "annotations_path",
+    "annotations_place",
     "export_annotated",
     "fit_depth_frame",
     "fit_frames",

@@ -1,7 +1,8 @@
 """Annotations: the poses a person set as the ground truth of frames of a recording.
 
 They live beside the recording, in ``NAME.poses.json`` (NAME: the recording's file or folder
-name without its suffix; :func:`annotations_path`), which holds three things:
+name without its suffix), or in the user's folder for a bundled demo recording or a read-only
+folder (:func:`annotations_place`). The file holds three things:
 
 - ``annotations``: per frame, the pose set as ground truth: ``{"index", "theta": {name: value},
   "side", "source", "detail", "time", "writer"}``. ``source`` says where it came from (``user``,
@@ -28,6 +29,7 @@ wins. :class:`Annotations` is the API; one object may be shared by threads.
 from __future__ import annotations
 
 import fcntl
+import hashlib
 import os
 import re
 import socket
@@ -51,6 +53,7 @@ from handviz.model.parameters import (
     check_theta,
     prepare_theta,
 )
+from handviz.resources import resource_dir
 
 ANNOTATIONS_VERSION = 1
 SUFFIX = ".poses.json"
@@ -68,12 +71,69 @@ class AnnotationError(ValueError):
     """Annotations that cannot be read, written or used; the message names the file or frame."""
 
 
-def annotations_path(recording: str | Path) -> Path:
-    """Where a recording's annotations live: ``NAME.poses.json`` beside the file or folder."""
+#: the environment variable naming the user's folder of annotations (see annotations_place)
+ANNOTATIONS_DIR_ENV = "HANDVIZ_ANNOTATIONS_DIR"
+
+
+def annotations_beside(recording: str | Path) -> Path:
+    """``NAME.poses.json`` beside the recording's file or folder."""
     path = Path(recording)
     if not path.stem:  # "." or "/": the folder's own name
         path = path.resolve()
     return path.with_name(path.stem + SUFFIX)
+
+
+def user_annotations_dir() -> Path:
+    """The user's folder for annotations that cannot go beside their recording."""
+    env = os.environ.get(ANNOTATIONS_DIR_ENV)
+    if env:
+        return Path(env)
+    data = os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share"
+    return Path(data) / "handviz" / "annotations"
+
+
+@dataclass(frozen=True)
+class Place:
+    """Where a recording's annotations are kept, and why there (the viewer says it)."""
+
+    path: Path
+    why: str
+
+
+def _inside(path: Path, folder: Path) -> bool:
+    try:
+        return path.resolve().parent == folder.resolve()
+    except OSError:
+        return False
+
+
+def annotations_place(recording: str | Path, demo_dir: Path | None = None) -> Place:
+    """Where a recording's annotations live: beside it (``NAME.poses.json``) when its folder
+    can be written; in the user's folder (``$HANDVIZ_ANNOTATIONS_DIR``, default
+    ``~/.local/share/handviz/annotations``) for a bundled demo recording (in ``demo_dir``,
+    default the package's ``demo_data/``: it stays as shipped) or a read-only folder. The
+    viewer, ``handviz annotate`` and ``handviz fit`` all find them here."""
+    recording = Path(recording)
+    beside = annotations_beside(recording)
+    home = user_annotations_dir()
+    if _inside(recording, demo_dir if demo_dir is not None else resource_dir("demo_data")):
+        return Place(
+            home / "demo" / beside.name,
+            "a bundled demo recording: its annotations are kept in your folder, not in the "
+            f"demo data (${ANNOTATIONS_DIR_ENV} moves it)",
+        )
+    if os.access(beside.parent, os.W_OK):
+        return Place(beside, "beside the recording")
+    folder = hashlib.sha1(str(beside.parent.resolve()).encode()).hexdigest()[:10]
+    return Place(
+        home / folder / beside.name,
+        f"the recording's folder {beside.parent} is read-only: kept in your folder instead",
+    )
+
+
+def annotations_path(recording: str | Path, demo_dir: Path | None = None) -> Path:
+    """The file of a recording's annotations (:func:`annotations_place`)."""
+    return annotations_place(recording, demo_dir).path
 
 
 def now() -> str:
@@ -396,7 +456,7 @@ class Annotations:
 
     @classmethod
     def beside(cls, recording: str | Path, frames: int) -> Annotations:
-        """The annotations of the recording at ``recording`` (``NAME.poses.json`` beside it)."""
+        """The annotations of the recording at ``recording`` (:func:`annotations_place`)."""
         return cls(annotations_path(recording), frames, Path(recording).name)
 
     def _frame(self, index: object) -> int:

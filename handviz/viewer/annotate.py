@@ -6,11 +6,9 @@ fitted poses, the history of every write; read-modify-write under a file lock), 
 :func:`handviz.pipeline.export.export_annotated`'s; this is their GUI. Every set is written at
 once (autosave); the file is read again when the recording opens.
 
-Where the file lives (:func:`annotations_place`): beside the recording when its folder can be
-written, except for the bundled demo recordings (part of the checkout or the installed
-package: they stay as shipped), whose annotations go to the user's folder
-(``$HANDVIZ_ANNOTATIONS_DIR``, default ``~/.local/share/handviz/annotations``), as do those of
-a recording in a read-only folder. The panel says which.
+Where the file lives is :func:`handviz.pipeline.annotations.annotations_place`'s answer (beside
+the recording, or the user's folder for a bundled demo or a read-only folder); the panel says
+which.
 
 One panel per server, as there is one pose and one player: every tab sees the same strip and
 the same propagation. A poller redraws the strip when the file changes (another tab, another
@@ -19,9 +17,7 @@ process, ``handviz annotate``), when a propagation's fits arrive, or when the fr
 
 from __future__ import annotations
 
-import hashlib
 import html
-import os
 import threading
 import time
 import traceback
@@ -37,7 +33,8 @@ from handviz.pipeline.annotations import (
     STATES,
     AnnotationError,
     Annotations,
-    annotations_path,
+    Place,
+    annotations_place,
     frame_ranges,
 )
 from handviz.pipeline.export import export_annotated
@@ -48,8 +45,6 @@ from handviz.viewer.feeds import Feed, RecordingFeed, ViewFrame
 from handviz.viewer.session import reason
 from handviz.viewer.verdict import VERDICT_COLOURS
 
-#: where annotations go that cannot go beside their recording (environment variable)
-ANNOTATIONS_DIR_ENV = "HANDVIZ_ANNOTATIONS_DIR"
 #: the store's source for a frame's saved pose shown on arrival
 SAVED_POSE = "annotation"
 #: the strip's colour per frame state
@@ -75,51 +70,6 @@ FILLS = {
     "fitted, else the recording's": ("fitted", "recording"),
     "the recording's own pose": ("recording",),
 }
-
-
-def user_annotations_dir() -> Path:
-    """The user's folder for annotations that cannot go beside their recording."""
-    env = os.environ.get(ANNOTATIONS_DIR_ENV)
-    if env:
-        return Path(env)
-    data = os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share"
-    return Path(data) / "handviz" / "annotations"
-
-
-@dataclass(frozen=True)
-class Place:
-    """Where a recording's annotations are kept, and why there (said in the panel)."""
-
-    path: Path
-    why: str
-
-
-def _inside(path: Path, folder: Path) -> bool:
-    try:
-        return path.resolve().parent == folder.resolve()
-    except OSError:
-        return False
-
-
-def annotations_place(recording: str | Path, demo_dir: Path) -> Place:
-    """Beside the recording (``NAME.poses.json``) when its folder can be written; in the user's
-    folder for a bundled demo recording (in ``demo_dir``) or a read-only folder."""
-    recording = Path(recording)
-    beside = annotations_path(recording)
-    home = user_annotations_dir()
-    if _inside(recording, demo_dir):
-        return Place(
-            home / "demo" / beside.name,
-            "a bundled demo recording: its annotations are kept in your folder, not in the "
-            f"demo data (${ANNOTATIONS_DIR_ENV} moves it)",
-        )
-    if os.access(beside.parent, os.W_OK):
-        return Place(beside, "beside the recording")
-    folder = hashlib.sha1(str(beside.parent.resolve()).encode()).hexdigest()[:10]
-    return Place(
-        home / folder / beside.name,
-        f"the recording's folder {beside.parent} is read-only: kept in your folder instead",
-    )
 
 
 def strip_cells(states: list[str], max_cells: int = MAX_CELLS) -> list[tuple[range, str]]:

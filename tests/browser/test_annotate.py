@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from handviz.depth.recordings import open_recording
-from handviz.pipeline.annotations import Annotations, annotations_path
-from handviz.viewer.annotate import ANNOTATIONS_DIR_ENV, AnnotatePanel
+from handviz.pipeline.annotations import ANNOTATIONS_DIR_ENV, Annotations, annotations_path
+from handviz.viewer.annotate import AnnotatePanel
 from handviz.viewer.app import ViewerApp
 from tests.browser.conftest import open_viewer, wait_until
 from tests.conftest import free_port

@@ -181,3 +181,20 @@ def test_annotate_errors_name_the_problem(fist_npz, tmp_path, capsys, args, mess
 
 def test_annotate_is_a_command():
     assert COMMANDS["annotate"][0] == "handviz.pipeline.commands"
+
+
+def test_a_bundled_demos_annotations_are_kept_in_the_users_folder_by_every_command(
+    fist_npz, tmp_path, monkeypatch, capsys
+):
+    # fist_npz stands for a bundled demo: its folder is the demo data's; the user's folder apart
+    user = tmp_path / "user"
+    monkeypatch.setenv("HANDVIZ_DEMO_DATA", str(fist_npz.parent))
+    monkeypatch.setenv("HANDVIZ_ANNOTATIONS_DIR", str(user))
+    assert main(["annotate", str(fist_npz), "--set", "1", "fist", "--quiet"]) == 0
+    assert (user / "demo" / "fist.poses.json").is_file()
+    assert not (fist_npz.parent / "fist.poses.json").exists()  # the demo data stays as shipped
+    # handviz fit finds them there: frame 1 is measured against the annotation
+    out = tmp_path / "fits.json"
+    assert main(["fit", str(fist_npz), "--out", str(out), "--quiet", "--max-frames", "2"]) == 0
+    truth = [f["joint_error_mm"]["truth"] for f in json.loads(out.read_text())["frames"]]
+    assert truth == ["recording", "annotation"]

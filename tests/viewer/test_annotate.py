@@ -17,12 +17,16 @@ import pytest
 
 from handviz.depth.recordings import open_recording
 from handviz.depth.segmentation import segment_hand
-from handviz.pipeline.annotations import Annotations, FittedPose, annotations_path
-from handviz.viewer.annotate import (
+from handviz.pipeline.annotations import (
     ANNOTATIONS_DIR_ENV,
+    Annotations,
+    FittedPose,
+    annotations_path,
+    annotations_place,
+)
+from handviz.viewer.annotate import (
     SAVED_POSE,
     AnnotatePanel,
-    annotations_place,
     next_frame,
     strip_cells,
     strip_html,
