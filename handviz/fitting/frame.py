@@ -11,7 +11,7 @@ import numpy as np
 from handviz.fitting.energies import build_energy
 from handviz.fitting.energies.joint_targets import joint_targets
 from handviz.fitting.observation import check_points, observe
-from handviz.fitting.results import FitError, FitResult, make_result, trust
+from handviz.fitting.results import FitError, FitResult, make_result, most_trusted
 from handviz.fitting.search import global_search
 from handviz.fitting.settings import FitSettings
 from handviz.fitting.sides import mirror_depth, mirror_points, mirror_result, mirror_theta
@@ -46,7 +46,8 @@ def fit_frame(
     ``depth``: the segmented depth image with intrinsics (for the model-to-data term); without
     it the term uses an image made from the points. ``init``: a starting pose (mapping or 21
     values); None searches globally. ``sides``: the hands it may be, e.g. ("right", "left"):
-    each is fitted and the more trusted fit returned (by its quality verdict, then its energy).
+    each is fitted and the more trusted fit returned (by its quality verdict, then its energy;
+    a side in doubt is said, :func:`~handviz.fitting.results.most_trusted`).
     ``targets``: joint name -> world position (mm) that the fit from ``init`` keeps the joint
     near (the joint-target term: a person's correction holds where the data is ambiguous, the
     data decides the rest); they need ``init``.
@@ -56,7 +57,8 @@ def fit_frame(
         raise FitError("joint targets need an initial pose (init): they refine a pose")
     if sides is not None and len(sides) > 1:
         options = {"depth": depth, "init": init, "settings": settings, "targets": targets}
-        return min((fit_frame(points, model.with_side(s), **options) for s in sides), key=trust)
+        fits = [fit_frame(points, model.with_side(side), **options) for side in sides]
+        return most_trusted(fits, (settings or FitSettings()).quality.side_margin)
     if model.is_left:  # the right hand's fit of the mirrored frame (handviz.fitting.sides)
         start = None if init is None else mirror_theta(as_initial_pose(init))
         names, where = joint_targets(targets or {})
