@@ -27,7 +27,7 @@ from handviz.viewer.playback import PlaybackPanel
 from handviz.viewer.pose import PosePanel
 from handviz.viewer.scene import SceneDrawing
 from handviz.viewer.session import Notices, Session
-from handviz.viewer.state import PoseStore
+from handviz.viewer.state import PANELS_EVERY_S, PoseStore
 from handviz.viewer.teaching import TeachPanel
 from handviz.viewer.view import ViewPanel
 
@@ -83,7 +83,7 @@ class ViewerApp:
         )
         self.player = self.session.player
         placed = PlacedJoints()
-        self.store.subscribe(placed.pose_changed)
+        self.store.subscribe(placed.pose_changed, PANELS_EVERY_S)
         self.context = ViewerContext(
             self.server,
             self.model,

@@ -25,6 +25,7 @@ from handviz.viewer.feeds import Feed, ViewFrame
 from handviz.viewer.fitjobs import FitJob, FitProcessLost, FitWorker, RunnerEvent, result_theta
 from handviz.viewer.pointing import HandPointer
 from handviz.viewer.session import reason
+from handviz.viewer.state import PANELS_EVERY_S
 from handviz.viewer.verdict import verdict_badge
 
 _TIPS = [JOINT_NAMES.index(tip) for tip in FINGERTIPS]
@@ -147,7 +148,7 @@ class FitPanel(Panel):
         ctx.session.on_frame(self._frame_shown)
         ctx.session.on_feed(self._feed_changed)
         ctx.on_model(self._model_changed)
-        ctx.store.subscribe(self._pose_changed)
+        ctx.store.subscribe(self._pose_changed, PANELS_EVERY_S)
         # the fitting process starts (and warms up) when the first tab opens, not before:
         # an idle server costs nothing
         ctx.server.on_client_connect(lambda client: self._start_runner())

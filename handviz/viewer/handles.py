@@ -39,6 +39,7 @@ from handviz.model.fingers import FINGERTIPS, JOINT_NAMES
 from handviz.model.ik import IKResult, place_palm, solve_ik
 from handviz.model.parameters import INDEX, ORIENTATION, PARAMETER_NAMES
 from handviz.viewer.scene import wxyz_from_matrices
+from handviz.viewer.state import PANELS_EVERY_S
 
 if TYPE_CHECKING:
     from handviz.viewer.context import ViewerContext
@@ -176,7 +177,7 @@ class Handles:
         self._stopped = False
         self._thread = threading.Thread(target=self._work, name="handviz-drag", daemon=True)
         self._thread.start()
-        ctx.store.subscribe(self._pose_changed)
+        ctx.store.subscribe(self._pose_changed, PANELS_EVERY_S)
 
     def close(self) -> None:
         with self._cond:

@@ -33,6 +33,7 @@ from handviz.model.presets import PRESETS, preset_theta
 from handviz.viewer.context import Panel, ViewerContext
 from handviz.viewer.handles import HANDLE_CHOICES, Handles
 from handviz.viewer.scene import segment_title
+from handviz.viewer.state import PANELS_EVERY_S
 
 #: Working range of the wrist position sliders (mm); the number boxes take any value.
 POSITION_RANGES = {"x": (-500.0, 500.0), "y": (-500.0, 500.0), "z": (-1500.0, 500.0)}
@@ -188,7 +189,7 @@ class PosePanel(Panel):
             # typing goes through half-written JSON: its problems are a line here, not notices
             self.body_status = gui.add_markdown("")
 
-        ctx.store.subscribe(self._on_pose)
+        ctx.store.subscribe(self._on_pose, PANELS_EVERY_S)
         ctx.scene.hand.on_click(self._on_segment_click)
 
     def close(self) -> None:

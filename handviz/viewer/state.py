@@ -2,7 +2,10 @@
 
 Browser callbacks run on viser's thread pool and can overlap, so the pose lives behind a lock.
 Listeners run in the thread that changed the pose, outside that lock, in registration order,
-one change at a time.
+one change at a time. A pose that changes every frame by itself (source :data:`STREAMING`: an
+animation playing or scrubbed) reaches the hand every frame, but a listener that subscribed
+with ``streaming_every_s`` (widgets, handles, views) at most that often, and with the latest
+pose after the last one skipped.
 
 The history (:class:`History`): every change of the pose or the side is one step of one undo
 history that all tabs share, unless the writer says otherwise:
@@ -35,6 +38,11 @@ Listener = Callable[[np.ndarray, str], None]
 SideListener = Callable[[str], None]
 #: steps the history keeps (each 21 numbers and a side)
 HISTORY_STEPS = 1000
+#: the source of a pose that changes every frame by itself: an animation playing or scrubbed
+STREAMING = "animation"
+#: how often the panels follow a streaming pose (s): every frame, their 60-odd messages were
+#: most of a playing server's work
+PANELS_EVERY_S = 0.25
 
 
 @dataclass(frozen=True)
@@ -130,8 +138,12 @@ class PoseStore:
         with self._lock:
             return float(self._theta[INDEX[name]])
 
-    def subscribe(self, listener: Listener) -> None:
-        """``listener(theta, source)`` after every change (of the side too)."""
+    def subscribe(self, listener: Listener, streaming_every_s: float | None = None) -> None:
+        """``listener(theta, source)`` after every change (of the side too); with
+        ``streaming_every_s``, changes from :data:`STREAMING` at most that often (the last
+        one always heard)."""
+        if streaming_every_s is not None:
+            listener = _Throttled(listener, streaming_every_s, lambda: self.theta)
         self._listeners.append(listener)
 
     def on_side(self, listener: SideListener) -> None:
@@ -235,6 +247,34 @@ class PoseStore:
                     _call(side_listener, side)
             for listener in self._listeners:
                 _call(listener, theta.copy(), source)
+
+
+class _Throttled:
+    """A listener that hears of :data:`STREAMING` changes at most every ``every_s``: one too
+    soon is skipped, and a timer then tells it the latest pose."""
+
+    def __init__(self, listener: Listener, every_s: float, latest: Callable[[], np.ndarray]):
+        self._listener, self._every_s, self._latest = listener, every_s, latest
+        self._lock = threading.Lock()
+        self._last = 0.0  # time.monotonic() of the last call
+        self._timer: threading.Timer | None = None
+
+    def __call__(self, theta: np.ndarray, source: str) -> None:
+        with self._lock:
+            wait = self._last + self._every_s - time.monotonic()
+            if source == STREAMING and wait > 0:
+                if self._timer is None:
+                    self._timer = threading.Timer(wait, self._catch_up, (source,))
+                    self._timer.daemon = True
+                    self._timer.start()
+                return
+            self._last = time.monotonic()
+        self._listener(theta, source)
+
+    def _catch_up(self, source: str) -> None:
+        with self._lock:
+            self._timer, self._last = None, time.monotonic()
+        _call(self._listener, self._latest(), source)
 
 
 def _call(listener: Callable, *args: Any) -> None:

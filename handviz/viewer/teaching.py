@@ -29,7 +29,7 @@ from handviz.model.kinematics import Factor, rot_x, rot_y, rot_z
 from handviz.model.parameters import N_PARAMETERS
 from handviz.viewer.context import Panel, ViewerContext
 from handviz.viewer.scene import HandDrawing, frame_client, segment_title, wxyz_from_matrices
-from handviz.viewer.state import LatestWorker
+from handviz.viewer.state import PANELS_EVERY_S, LatestWorker
 
 PATH_SAMPLES = 16  # line segments drawn per factor (arcs for rotations)
 HIGHLIGHT = (255, 140, 0)
@@ -279,7 +279,7 @@ class TeachPanel(Panel):
         self.refresh()
         self.runner = LatestWorker(lambda _: self.refresh(), "handviz-teaching")
         ctx.on_model(self._model_changed)
-        ctx.store.subscribe(lambda theta, source: self.runner.submit())
+        ctx.store.subscribe(lambda theta, source: self.runner.submit(), PANELS_EVERY_S)
 
     def close(self) -> None:
         self.runner.stop()

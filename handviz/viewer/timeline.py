@@ -26,9 +26,11 @@ import numpy as np
 
 from handviz.animation import DEFAULT_FPS, Animation, AnimationError
 from handviz.animation.keyframes import check_fps, key_label
+from handviz.viewer.state import STREAMING
 
-#: the store's source for poses of the animation as it plays or is scrubbed
-PLAYING = "animation"
+#: the store's source for poses of the animation as it plays or is scrubbed (the store's
+#: streaming source: the hand follows every frame, the panels a few times a second)
+PLAYING = STREAMING
 #: the store's source for a key's pose shown on request (a key chosen, an animation loaded)
 KEY = "animation key"
 #: frames sampled at once (one second at 30 fps)

@@ -15,7 +15,7 @@ from handviz.model.sdf import PrimitiveSet
 from handviz.viewer.context import Panel, ViewerContext
 from handviz.viewer.feeds import DEFAULT_MAX_POINTS, Feed, ViewFrame, intrinsics_size
 from handviz.viewer.scene import distance_colours, frame_client
-from handviz.viewer.state import LatestWorker
+from handviz.viewer.state import PANELS_EVERY_S, LatestWorker
 
 SCALE_GRADIENT = "linear-gradient(90deg, rgb(40,170,80), rgb(240,200,40), rgb(220,40,40))"
 
@@ -106,7 +106,7 @@ class ViewPanel(Panel):
         session.on_feed(self._feed_changed)
         session.on_frame(self._draw_frame)
         ctx.on_model(self._model_changed)
-        ctx.store.subscribe(self._pose_changed)
+        ctx.store.subscribe(self._pose_changed, PANELS_EVERY_S)
         ctx.server.on_client_connect(self._frame_tab)
 
     def close(self) -> None:

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from handviz.model.parameters import INDEX, ParameterError
-from handviz.viewer.state import LatestWorker, PoseStore
+from handviz.viewer.state import STREAMING, LatestWorker, PoseStore
+from tests.conftest import wait_until
 
 
 def test_store_notifies_once_per_change_with_the_new_pose():
@@ -90,7 +91,6 @@ def test_every_change_is_a_step_and_undo_gives_back_the_exact_values():
 def test_a_gesture_is_one_step_and_playing_is_none():
     store = PoseStore()
     heard = []
-    store.subscribe(lambda theta, source: heard.append(source))
     store.set_values({"pip_I": 10.0}, "slider")
     before = store.theta
     for v in (20.0, 30.0, 40.0):  # one drag of a slider: three messages
@@ -139,3 +139,24 @@ def test_the_side_is_a_step_and_its_listeners_hear_first():
     assert heard == [("side", "right"), ("undo", "right")]
     with pytest.raises(ValueError, match="'middle'"):
         store.set_side("middle")
+
+
+def test_a_throttled_listener_hears_a_streaming_pose_seldom_but_always_its_last():
+    store = PoseStore()
+    every, slow = [], []
+    store.subscribe(lambda theta, source: every.append(theta[INDEX["pip_I"]]))
+    store.subscribe(
+        lambda theta, source: slow.append((theta[INDEX["pip_I"]], source)), streaming_every_s=0.2
+    )
+    for k in range(1, 11):  # an animation playing: ten frames in well under 0.2 s
+        store.set_values({"pip_I": float(k)}, STREAMING, step=False)
+    assert every == [float(k) for k in range(1, 11)]  # the hand: every frame
+    assert slow == [(1.0, STREAMING)]  # the panel: the first at once, the rest skipped ...
+    assert wait_until(lambda: len(slow) == 2, timeout=5.0)
+    assert slow[1] == (10.0, STREAMING)  # ... and then the latest pose, once
+    time.sleep(0.3)
+    assert len(slow) == 2
+    # any other change is heard at once, however soon
+    store.set_values({"pip_I": 20.0}, "slider")
+    store.set_values({"pip_I": 21.0}, "slider")
+    assert slow[2:] == [(20.0, "slider"), (21.0, "slider")]
