@@ -91,6 +91,7 @@ def test_every_change_is_a_step_and_undo_gives_back_the_exact_values():
 def test_a_gesture_is_one_step_and_playing_is_none():
     store = PoseStore()
     heard = []
+    store.subscribe(lambda theta, source: heard.append(source))
     store.set_values({"pip_I": 10.0}, "slider")
     before = store.theta
     for v in (20.0, 30.0, 40.0):  # one drag of a slider: three messages
