@@ -93,11 +93,12 @@ class SegmentationParams:
     contact_penalty: float = 3.0
     label_weight_mm: float = 150.0
     #: the forest's turn from arm to hand along the arm overrules the width profile's wrist
-    #: when they lie farther apart than this (mm) and the shares lead by label_turn_margin on
-    #: each side over label_turn_mm
-    labels_overrule_mm: float = 20.0
+    #: when they lie farther apart than this (mm) and the mean lead of hand over arm share
+    #: over label_turn_mm on its tip side exceeds that on its elbow side by label_turn_step
+    #: (on real SR305 frames the forest's turn can lie 35 mm up the palm, the profile's not)
+    labels_overrule_mm: float = 40.0
     label_turn_mm: float = 30.0
-    label_turn_margin: float = 0.3
+    label_turn_step: float = 0.6
     #: a try cut at a wrist whose hand part the forest calls hand this surely (mean share)
     #: is not tried the other way round
     sure_hand_share: float = 0.5
@@ -570,26 +571,31 @@ def _filled(coarse: _Coarse, found, intr: Intrinsics, p):
 
 def _label_turn(coarse: _Coarse, vv, uu, along: np.ndarray, p) -> float | None:
     """Where along the arm's axis (0 at the tip, negative towards the elbow) the forest's
-    pixels turn from arm to hand, if they do so clearly: arm on one side, hand on the other,
-    each by a clear margin of shares, over the ``label_turn_mm`` either side."""
+    pixels turn from arm to hand, if they do so clearly, inside the wrist window.
+
+    The turn is the step that fits the bins' lead (hand minus arm share) best: the end of the
+    run from the tip whose leads sum highest. It counts if the mean lead over the
+    ``label_turn_mm`` on its tip side exceeds that on its elbow side by ``label_turn_step``
+    (the forest is often unsure of the forearm's last few cm, so no one bin is asked to be
+    sure)."""
     b = p.profile_bin_mm
     k = np.maximum((-along / b).astype(int), 0)
     n = int(k.max()) + 1
-    count = np.maximum(np.bincount(k, minlength=n), 1)
-    hand = np.bincount(k, weights=coarse.hand_share[vv, uu], minlength=n) / count
-    arm = np.bincount(k, weights=coarse.arm_share[vv, uu], minlength=n) / count
-    lead = hand - arm  # > 0 hand, < 0 arm; bin 0 at the tip
+    count = np.bincount(k, minlength=n)
+    hand = np.bincount(k, weights=coarse.hand_share[vv, uu], minlength=n)
+    arm = np.bincount(k, weights=coarse.arm_share[vv, uu], minlength=n)
+    lead = (hand - arm) / np.maximum(count, 1)  # > 0 hand, < 0 arm; bin 0 at the tip
     span = max(int(p.label_turn_mm / b), 1)
-    # bin i is the turn (free to hold either); the span before it hand, the span after it arm
-    for i in range(span, n - span - 1):
-        if (lead[i - span : i] > p.label_turn_margin).all() and (
-            lead[i + 1 : i + 1 + span] < -p.label_turn_margin
-        ).all():
-            # where the lead crosses zero, between the bins' centres around the turn
-            a, c = (lead[i - 1], lead[i]) if lead[i] < 0 else (lead[i], lead[i + 1])
-            j = i - 1 if lead[i] < 0 else i
-            return -((j + 0.5 + a / (a - c)) * b)
-    return None
+    lo = max(int(p.wrist_window[0] * p.hand_length_mm / b), span)
+    hi = min(int(np.ceil(p.wrist_window[1] * p.hand_length_mm / b)), n - span)
+    if hi <= lo:
+        return None
+    i = lo - 1 + int(np.argmax(np.cumsum(lead)[lo - 1 : hi]))  # the hand side's last bin
+    step = lead[i - span + 1 : i + 1].mean() - lead[i + 1 : i + 1 + span].mean()
+    if step < p.label_turn_step or lead[i] <= 0 or lead[i + 1] >= 0:
+        return None
+    # where the lead crosses zero, between the two bins' centres
+    return -((i + 0.5 + lead[i] / (lead[i] - lead[i + 1])) * b)
 
 
 def _with_small_pieces(
