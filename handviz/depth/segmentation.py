@@ -95,8 +95,11 @@ class SegmentationParams:
     #: the forest's turn from arm to hand along the arm overrules the width profile's wrist
     #: when they lie farther apart than this (mm) and the mean lead of hand over arm share
     #: over label_turn_mm on its tip side exceeds that on its elbow side by label_turn_step
-    #: (on real SR305 frames the forest's turn can lie 35 mm up the palm, the profile's not)
+    #: (on real SR305 frames the forest's turn can lie 35 mm up the palm, the profile's not);
+    #: a weaker wrist, where the width falls (a sleeve's cuff does that too) or the fallback
+    #: cut, from labels_overrule_weak_mm
     labels_overrule_mm: float = 40.0
+    labels_overrule_weak_mm: float = 20.0
     label_turn_mm: float = 30.0
     label_turn_step: float = 0.6
     #: a try cut at a wrist whose hand part the forest calls hand this surely (mean share)
@@ -510,11 +513,14 @@ def _find_hand(
         # sideways across the arm as the camera sees it: perpendicular to axis and view ray
         side_dir = np.cross(axis, tip / np.linalg.norm(tip))
         side_dir /= max(np.linalg.norm(side_dir), 1e-9)
-        cut_at, how, palm_w = _wrist_from_profile(along[prof], _dot(across[prof], side_dir), p)
+        cut_at, how, palm_w, widens = _wrist_from_profile(
+            along[prof], _dot(across[prof], side_dir), p
+        )
         # where the forest's pixels turn from arm to hand, if it sees that clearly: a cut
         # there when the width profile's is elsewhere (a thumb's gap taken for the wrist)
         turn = _label_turn(coarse, vv[near], uu[near], along[near], p)
-        if turn is not None and abs(turn - cut_at) > p.labels_overrule_mm:
+        overrule = p.labels_overrule_mm if widens else p.labels_overrule_weak_mm
+        if turn is not None and abs(turn - cut_at) > overrule:
             cut_at, how = turn, f"labels (arm to hand; the profile said {how})"
         info.update(axis_elongation=round(elong, 2), palm_width_mm=round(palm_w, 1))
         if palm_w < p.min_palm_width_mm:
@@ -692,7 +698,8 @@ def _wrist_from_profile(along: np.ndarray, side: np.ndarray, p: SegmentationPara
 
     ``along`` is each point's position on the axis (0 at the tip, negative towards the
     forearm), ``side`` its sideways offset. The width of a slice is the sideways extent of its
-    points, which foreshortening (an arm pointing into the scene) does not shrink.
+    points, which foreshortening (an arm pointing into the scene) does not shrink. Returns the
+    cut, how it was found, the palm's width, and whether the arm widens there (a sure wrist).
     """
     hl, b = p.hand_length_mm, p.profile_bin_mm
     n_bins = int(np.ceil(p.wrist_window[1] * hl / b)) + 1
@@ -711,7 +718,7 @@ def _wrist_from_profile(along: np.ndarray, side: np.ndarray, p: SegmentationPara
     far = far[width[far] > 0]
     palm_w = float(width[: window[-1] + 1].max())
     if len(far) < 2:
-        return lo, "none (nothing of the arm beyond the wrist window)", palm_w
+        return lo, "none (nothing of the arm beyond the wrist window)", palm_w, False
     forearm_w = float(np.median(width[far]))
     # a slice unlike the forearm: wider (the palm, seen from the front), or thinner (the palm
     # edge-on, a fist from the side)
@@ -736,8 +743,8 @@ def _wrist_from_profile(along: np.ndarray, side: np.ndarray, p: SegmentationPara
         for i in range(int(window[best_start]) - 1, -1, -1):
             if unlike[i] and (i == 0 or unlike[i - 1]):
                 how = f"narrowing ({forearm_w:.0f} after {width[i]:.0f} mm)"
-                return -((i + 1) * b), how, palm_w
-    return -p.fallback_cut * hl, "fallback (no narrowing seen)", palm_w
+                return -((i + 1) * b), how, palm_w, bool(width[i] > forearm_w)
+    return -p.fallback_cut * hl, "fallback (no narrowing seen)", palm_w, False
 
 
 def segment_hands(
