@@ -115,7 +115,7 @@ class SegmentationParams:
     min_other_share: float = 0.55
     #: holes in a hand up to this size (mm^2) are filled (pixels of a palm the forest
     #: mistook for something else)
-    max_hole_mm2: float = 2500.0
+    max_hole_mm2: float = 800.0
     #: how many hands segment_hands returns at most (one per limb)
     max_hands: int = 4
     #: the expected hand length, wrist to the tip of the middle finger
