@@ -358,3 +358,20 @@ def test_demo_frame_51_is_cut_at_its_wrist_like_its_neighbours(model):
         counts[k] = seg.n_points
     assert abs(counts[51] - counts[50]) < 0.15 * counts[50]
     assert abs(counts[51] - counts[52]) < 0.15 * counts[52]
+
+
+def test_a_wrist_where_the_arm_only_gets_thinner_gives_way_to_the_forests_turn():
+    # Scene 6 of the development seed 11: an arm seen from the side in a sleeve. Its width
+    # profile falls at the sleeve's cuff (53 mm of sleeve, then 33 mm of bare forearm), which
+    # the profile alone took for the wrist: 20 % of the segment was forearm. The forest's
+    # pixels turn from arm to hand gradually, over 30 mm, at the real wrist: the cut goes there.
+    from handviz.depth.scenes import random_scene
+
+    scene = random_scene(np.random.default_rng([11, 6]))
+    assert scene.kind == "side"
+    seg = segment_hand(scene.frame())
+    assert seg.info["cut"].startswith("labels")
+    hand = scene.target & (scene.depth > 0)
+    hit = (seg.mask & hand).sum()
+    assert hit >= 0.9 * hand.sum()
+    assert hit >= 0.95 * seg.mask.sum()
