@@ -93,11 +93,15 @@ class SegmentationParams:
     contact_penalty: float = 3.0
     label_weight_mm: float = 150.0
     #: the forest's turn from arm to hand along the arm overrules the width profile's wrist
-    #: when they lie farther apart than this (mm) and the shares lead by label_turn_margin on
-    #: each side over label_turn_mm
-    labels_overrule_mm: float = 20.0
+    #: when they lie farther apart than this (mm) and the mean lead of hand over arm share
+    #: over label_turn_mm on its tip side exceeds that on its elbow side by label_turn_step
+    #: (on the real SR305 frames, where the profile's wrist is right, the forest's turn lies
+    #: up to 20 mm from it); a weaker wrist, where the width falls (a sleeve's cuff does that
+    #: too) or the fallback cut, from labels_overrule_weak_mm
+    labels_overrule_mm: float = 30.0
+    labels_overrule_weak_mm: float = 20.0
     label_turn_mm: float = 30.0
-    label_turn_margin: float = 0.3
+    label_turn_step: float = 0.6
     #: a try cut at a wrist whose hand part the forest calls hand this surely (mean share)
     #: is not tried the other way round
     sure_hand_share: float = 0.5
@@ -111,7 +115,7 @@ class SegmentationParams:
     min_other_share: float = 0.55
     #: holes in a hand up to this size (mm^2) are filled (pixels of a palm the forest
     #: mistook for something else)
-    max_hole_mm2: float = 2500.0
+    max_hole_mm2: float = 800.0
     #: how many hands segment_hands returns at most (one per limb)
     max_hands: int = 4
     #: the expected hand length, wrist to the tip of the middle finger
@@ -509,11 +513,14 @@ def _find_hand(
         # sideways across the arm as the camera sees it: perpendicular to axis and view ray
         side_dir = np.cross(axis, tip / np.linalg.norm(tip))
         side_dir /= max(np.linalg.norm(side_dir), 1e-9)
-        cut_at, how, palm_w = _wrist_from_profile(along[prof], _dot(across[prof], side_dir), p)
+        cut_at, how, palm_w, widens = _wrist_from_profile(
+            along[prof], _dot(across[prof], side_dir), p
+        )
         # where the forest's pixels turn from arm to hand, if it sees that clearly: a cut
         # there when the width profile's is elsewhere (a thumb's gap taken for the wrist)
         turn = _label_turn(coarse, vv[near], uu[near], along[near], p)
-        if turn is not None and abs(turn - cut_at) > p.labels_overrule_mm:
+        overrule = p.labels_overrule_mm if widens else p.labels_overrule_weak_mm
+        if turn is not None and abs(turn - cut_at) > overrule:
             cut_at, how = turn, f"labels (arm to hand; the profile said {how})"
         info.update(axis_elongation=round(elong, 2), palm_width_mm=round(palm_w, 1))
         if palm_w < p.min_palm_width_mm:
@@ -570,26 +577,31 @@ def _filled(coarse: _Coarse, found, intr: Intrinsics, p):
 
 def _label_turn(coarse: _Coarse, vv, uu, along: np.ndarray, p) -> float | None:
     """Where along the arm's axis (0 at the tip, negative towards the elbow) the forest's
-    pixels turn from arm to hand, if they do so clearly: arm on one side, hand on the other,
-    each by a clear margin of shares, over the ``label_turn_mm`` either side."""
+    pixels turn from arm to hand, if they do so clearly, inside the wrist window.
+
+    The turn is the step that fits the bins' lead (hand minus arm share) best: the end of the
+    run from the tip whose leads sum highest. It counts if the mean lead over the
+    ``label_turn_mm`` on its tip side exceeds that on its elbow side by ``label_turn_step``
+    (the forest is often unsure of the forearm's last few cm, so no one bin is asked to be
+    sure)."""
     b = p.profile_bin_mm
     k = np.maximum((-along / b).astype(int), 0)
     n = int(k.max()) + 1
-    count = np.maximum(np.bincount(k, minlength=n), 1)
-    hand = np.bincount(k, weights=coarse.hand_share[vv, uu], minlength=n) / count
-    arm = np.bincount(k, weights=coarse.arm_share[vv, uu], minlength=n) / count
-    lead = hand - arm  # > 0 hand, < 0 arm; bin 0 at the tip
+    count = np.bincount(k, minlength=n)
+    hand = np.bincount(k, weights=coarse.hand_share[vv, uu], minlength=n)
+    arm = np.bincount(k, weights=coarse.arm_share[vv, uu], minlength=n)
+    lead = (hand - arm) / np.maximum(count, 1)  # > 0 hand, < 0 arm; bin 0 at the tip
     span = max(int(p.label_turn_mm / b), 1)
-    # bin i is the turn (free to hold either); the span before it hand, the span after it arm
-    for i in range(span, n - span - 1):
-        if (lead[i - span : i] > p.label_turn_margin).all() and (
-            lead[i + 1 : i + 1 + span] < -p.label_turn_margin
-        ).all():
-            # where the lead crosses zero, between the bins' centres around the turn
-            a, c = (lead[i - 1], lead[i]) if lead[i] < 0 else (lead[i], lead[i + 1])
-            j = i - 1 if lead[i] < 0 else i
-            return -((j + 0.5 + a / (a - c)) * b)
-    return None
+    lo = max(int(p.wrist_window[0] * p.hand_length_mm / b), span)
+    hi = min(int(np.ceil(p.wrist_window[1] * p.hand_length_mm / b)), n - span)
+    if hi <= lo:
+        return None
+    i = lo - 1 + int(np.argmax(np.cumsum(lead)[lo - 1 : hi]))  # the hand side's last bin
+    step = lead[i - span + 1 : i + 1].mean() - lead[i + 1 : i + 1 + span].mean()
+    if step < p.label_turn_step or lead[i] <= 0 or lead[i + 1] >= 0:
+        return None
+    # where the lead crosses zero, between the two bins' centres
+    return -((i + 0.5 + lead[i] / (lead[i] - lead[i + 1])) * b)
 
 
 def _with_small_pieces(
@@ -686,7 +698,8 @@ def _wrist_from_profile(along: np.ndarray, side: np.ndarray, p: SegmentationPara
 
     ``along`` is each point's position on the axis (0 at the tip, negative towards the
     forearm), ``side`` its sideways offset. The width of a slice is the sideways extent of its
-    points, which foreshortening (an arm pointing into the scene) does not shrink.
+    points, which foreshortening (an arm pointing into the scene) does not shrink. Returns the
+    cut, how it was found, the palm's width, and whether the arm widens there (a sure wrist).
     """
     hl, b = p.hand_length_mm, p.profile_bin_mm
     n_bins = int(np.ceil(p.wrist_window[1] * hl / b)) + 1
@@ -705,7 +718,7 @@ def _wrist_from_profile(along: np.ndarray, side: np.ndarray, p: SegmentationPara
     far = far[width[far] > 0]
     palm_w = float(width[: window[-1] + 1].max())
     if len(far) < 2:
-        return lo, "none (nothing of the arm beyond the wrist window)", palm_w
+        return lo, "none (nothing of the arm beyond the wrist window)", palm_w, False
     forearm_w = float(np.median(width[far]))
     # a slice unlike the forearm: wider (the palm, seen from the front), or thinner (the palm
     # edge-on, a fist from the side)
@@ -730,8 +743,8 @@ def _wrist_from_profile(along: np.ndarray, side: np.ndarray, p: SegmentationPara
         for i in range(int(window[best_start]) - 1, -1, -1):
             if unlike[i] and (i == 0 or unlike[i - 1]):
                 how = f"narrowing ({forearm_w:.0f} after {width[i]:.0f} mm)"
-                return -((i + 1) * b), how, palm_w
-    return -p.fallback_cut * hl, "fallback (no narrowing seen)", palm_w
+                return -((i + 1) * b), how, palm_w, bool(width[i] > forearm_w)
+    return -p.fallback_cut * hl, "fallback (no narrowing seen)", palm_w, False
 
 
 def segment_hands(
