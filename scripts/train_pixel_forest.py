@@ -50,11 +50,9 @@ def offsets(n: int, rng: np.random.Generator) -> np.ndarray:
     return out.astype(np.float32)
 
 
-#: and, the hard cases, pixels where hand and object or hand and arm meet (within HARD_PX
-#: coarse pixels of each other): the fingers around a held bottle, the wrist; and the object
-#: pixels within HELD_PX of the hand (the held bottle); this many of each class from each scene
-HARD_PX, HELD_PX = 4, 15
-HARD_PER_CLASS = {HAND: 300, ARM: 300, OBJECT: 1000}
+#: and, the hard cases, pixels where hand and object or hand and arm meet (within this many
+#: coarse pixels of each other): a held bottle's pixels, the fingers around it, the wrist
+HARD_PX, HARD_PER_CLASS = 4, 300
 
 
 def sample(scene, rng: np.random.Generator, offs: np.ndarray):
@@ -68,11 +66,11 @@ def sample(scene, rng: np.random.Generator, offs: np.ndarray):
     hard = {
         HAND: near[OBJECT] | near[ARM],
         ARM: near[HAND],
-        OBJECT: ndimage.binary_dilation(labels == HAND, iterations=HELD_PX),
+        OBJECT: near[HAND],
     }
     rows, cols, ys = [], [], []
     quotas = [(label, count, valid) for label, count in enumerate(PER_CLASS)]
-    quotas += [(label, HARD_PER_CLASS[label], valid & where) for label, where in hard.items()]
+    quotas += [(label, HARD_PER_CLASS, valid & where) for label, where in hard.items()]
     for label, count, where in quotas:
         r, c = np.nonzero(where & (labels == label))
         if len(r) == 0:
@@ -89,18 +87,14 @@ def sample(scene, rng: np.random.Generator, offs: np.ndarray):
 TRAIN_KINDS = {**SCENE_KINDS, "held_object": 0.3, "egocentric": 0.25, "side": 0.2}
 
 
-def training_scene(seed: int, k: int):
-    """Scene k of a training or test set (its kind drawn with the TRAIN_KINDS weights)."""
-    kinds = list(TRAIN_KINDS)
-    weights = np.array([TRAIN_KINDS[k] for k in kinds])
-    pick = np.random.default_rng([seed, k, 1]).choice(len(kinds), p=weights / weights.sum())
-    return random_scene(np.random.default_rng([seed, k]), kind=kinds[pick])
-
-
 def dataset(n: int, seed: int, rng: np.random.Generator, offs: np.ndarray):
     xs, ys = [], []
+    kinds = list(TRAIN_KINDS)
+    weights = np.array([TRAIN_KINDS[k] for k in kinds])
     for k in range(n):
-        x, y = sample(training_scene(seed, k), rng, offs)
+        pick = np.random.default_rng([seed, k, 1]).choice(len(kinds), p=weights / weights.sum())
+        scene = random_scene(np.random.default_rng([seed, k]), kind=kinds[pick])
+        x, y = sample(scene, rng, offs)
         xs.append(x)
         ys.append(y)
     return np.concatenate(xs), np.concatenate(ys)
@@ -128,15 +122,12 @@ def flatten(estimators, n_classes: int) -> dict[str, np.ndarray]:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--scenes", type=int, default=1800, help="training scenes (1800)")
+    p.add_argument("--scenes", type=int, default=1600, help="training scenes (1600)")
     p.add_argument("--test-scenes", type=int, default=200, help="held-out scenes (200)")
     p.add_argument("--features", type=int, default=400, help="candidate features (400)")
     p.add_argument("--trees", type=int, default=4)
-    p.add_argument("--depth", type=int, default=20, help="the trees' largest depth (20)")
+    p.add_argument("--depth", type=int, default=18, help="the trees' largest depth (18)")
     p.add_argument("--min-leaf", type=int, default=10)
-    p.add_argument(
-        "--max-features", type=float, default=0.15, help="share of features tried a split (0.15)"
-    )
     p.add_argument("--seed", type=int, default=0, help="seed of the features and the forest")
     p.add_argument("--out", type=Path, default=FOREST_FILE)
     args = p.parse_args()
@@ -153,7 +144,7 @@ def main() -> int:
         n_estimators=args.trees,
         max_depth=args.depth,
         min_samples_leaf=args.min_leaf,
-        max_features=args.max_features,
+        max_features=0.05,
         n_jobs=-1,
         random_state=args.seed,
     )
@@ -166,8 +157,7 @@ def main() -> int:
     nodes = sum(e.tree_.node_count for e in forest.estimators_)
     card = (
         f"random forest, {args.trees} trees of depth <= {args.depth} ({nodes} nodes), "
-        f"{args.features} candidate features ({args.max_features:g} of them tried a split), "
-        f"min leaf {args.min_leaf}, seed {args.seed}; "
+        f"{args.features} candidate features, min leaf {args.min_leaf}, seed {args.seed}; "
         f"trained on {len(y):,} pixels of {args.scenes} random scenes (seed {TRAIN_SEED}); "
         "per-class recall on the pixels of "
         f"{args.test_scenes} unseen scenes (seed {TEST_SEED}): "

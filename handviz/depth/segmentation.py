@@ -95,10 +95,10 @@ class SegmentationParams:
     #: the forest's turn from arm to hand along the arm overrules the width profile's wrist
     #: when they lie farther apart than this (mm) and the mean lead of hand over arm share
     #: over label_turn_mm on its tip side exceeds that on its elbow side by label_turn_step
-    #: (on the real SR305 frames, where the profile's wrist is right, the forest's turn lies
-    #: up to 20 mm from it); a weaker wrist, where the width falls (a sleeve's cuff does that
-    #: too) or the fallback cut, from labels_overrule_weak_mm
-    labels_overrule_mm: float = 30.0
+    #: (on real SR305 frames the forest's turn can lie 35 mm up the palm, the profile's not);
+    #: a weaker wrist, where the width falls (a sleeve's cuff does that too) or the fallback
+    #: cut, from labels_overrule_weak_mm
+    labels_overrule_mm: float = 40.0
     labels_overrule_weak_mm: float = 20.0
     label_turn_mm: float = 30.0
     label_turn_step: float = 0.6
