@@ -7,10 +7,16 @@ from __future__ import annotations
 
 import re
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from handviz.viewer.app import ViewerApp
+from handviz.viewer.backends import Backends
+from tests.conftest import free_port
 from tests.conftest import wait_until as shared_wait_until
 from tests.support.browser import CHROMIUM, chromium
 
@@ -18,6 +24,19 @@ HAND_RECEIVED = (
     "() => window.__viserMutable && window.__viserMutable.nodeRefFromName['/hand/cylinders']"
 )
 VIEWPORT = {"width": 900, "height": 640}
+
+
+@contextmanager
+def paused_viewer(backends: Backends, demo_dir: Path, recording: str) -> Iterator[ViewerApp]:
+    """A viewer on a free port with the fake backends' ``recording`` open, paused on its first
+    frame; stopped afterwards."""
+    app = ViewerApp(backends=backends, host="127.0.0.1", port=free_port(), demo_dir=demo_dir)
+    try:
+        app.session.open_recording(recording, play=False)
+        assert shared_wait_until(lambda: app.session.current is not None)
+        yield app
+    finally:
+        app.stop()
 
 
 def pytest_collection_modifyitems(items):

@@ -18,19 +18,18 @@ import pytest
 from handviz import HandModel
 from handviz.fitting.quality import FitQuality
 from handviz.viewer.animate import AnimatePanel
-from handviz.viewer.app import ViewerApp
 from handviz.viewer.scene import frame_client
 from tests.browser.conftest import (
     close_notification,
     label_for,
     open_viewer,
+    paused_viewer,
     slider_number_box,
     sliders,
     to_pixels,
     wait_camera_still,
     wait_until,
 )
-from tests.conftest import free_port
 from tests.viewer.fakes import PointsFitter, TwoHandsRecording, fake_backends
 
 SHOTS = os.environ.get("HANDVIZ_SCREENSHOTS")
@@ -54,16 +53,9 @@ def fitter(model, rec):
 
 @pytest.fixture(scope="module")
 def viewer(model, rec, fitter, tmp_path_factory):
-    app = ViewerApp(
-        backends=fake_backends(model, recording=rec, fitter=fitter),
-        host="127.0.0.1",
-        port=free_port(),
-        demo_dir=tmp_path_factory.mktemp("no-demo"),
-    )
-    app.session.open_recording("two-hands.npz", play=False)
-    assert wait_until(lambda: app.session.current is not None)
-    yield app
-    app.stop()
+    backends = fake_backends(model, recording=rec, fitter=fitter)
+    with paused_viewer(backends, tmp_path_factory.mktemp("no-demo"), "two-hands.npz") as app:
+        yield app
 
 
 @pytest.fixture(scope="module")

@@ -27,6 +27,7 @@ from tests.browser.conftest import (
     close_notification,
     label_for,
     open_viewer,
+    paused_viewer,
     projected,
     to_pixels,
     wait_camera_still,
@@ -113,16 +114,9 @@ def fitter(model, rec):
 
 @pytest.fixture(scope="module")
 def viewer(model, rec, fitter, tmp_path_factory):
-    app = ViewerApp(
-        backends=fake_backends(model, recording=rec, fitter=fitter),
-        host="127.0.0.1",
-        port=free_port(),
-        demo_dir=tmp_path_factory.mktemp("no-demo"),
-    )
-    app.session.open_recording("demo.npz", play=False)
-    assert wait_until(lambda: app.session.current is not None)
-    yield app
-    app.stop()
+    backends = fake_backends(model, recording=rec, fitter=fitter)
+    with paused_viewer(backends, tmp_path_factory.mktemp("no-demo"), "demo.npz") as app:
+        yield app
 
 
 @pytest.fixture(scope="module")

@@ -10,17 +10,16 @@ import pytest
 from handviz import HandModel
 from handviz.model.fingers import finger_of
 from handviz.model.parameters import INDEX, PARAMETER_NAMES, PARAMETERS
-from handviz.viewer.app import ViewerApp
 from handviz.viewer.pose import PosePanel
 from tests.browser.conftest import (
     open_folder,
     open_viewer,
+    paused_viewer,
     slider_number_box,
     slider_thumb,
     wait_camera_still,
     wait_until,
 )
-from tests.conftest import free_port
 from tests.support.browser import drag_handle, node_pixels
 from tests.viewer.fakes import FakeRecording, fake_backends
 
@@ -35,16 +34,9 @@ def model():
 
 @pytest.fixture(scope="module")
 def viewer(model, tmp_path_factory):
-    app = ViewerApp(
-        backends=fake_backends(model, recording=FakeRecording(model, n_frames=4, n_points=600)),
-        host="127.0.0.1",
-        port=free_port(),
-        demo_dir=tmp_path_factory.mktemp("no-demo"),
-    )
-    app.session.open_recording("demo.npz", play=False)
-    assert wait_until(lambda: app.session.current is not None)
-    yield app
-    app.stop()
+    backends = fake_backends(model, recording=FakeRecording(model, n_frames=4, n_points=600))
+    with paused_viewer(backends, tmp_path_factory.mktemp("no-demo"), "demo.npz") as app:
+        yield app
 
 
 def _slider_value(page, name: str) -> float:
