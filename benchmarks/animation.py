@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -31,7 +30,8 @@ from handviz.animation import Animation  # noqa: E402
 from handviz.animation.gltf import sample_times, save_glb  # noqa: E402
 from handviz.model.orientation import palm_angles_batch  # noqa: E402
 from handviz.model.parameters import LOWER, UPPER  # noqa: E402
-from tests.support.probe import Probe  # noqa: E402
+from tests.support.probe import updates_per_s  # noqa: E402
+from tests.support.serve import free_port  # noqa: E402
 
 
 def best_of(fn, repeats: int = 3) -> float:
@@ -51,24 +51,11 @@ def random_animation(seed: int, keys: int = 11) -> Animation:
     return Animation(np.linspace(0, 10, keys), rng.uniform(lo, hi, (keys, 21)), fps=30)
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def hand_client(url: str, seconds: float) -> None:
     """In its own process, like a browser tab: the hand's updates received per second."""
-    probe = Probe(url)
-    probe.wait(lambda p: p.value("pip_I") is not None)
-    time.sleep(1.0)
-    t0 = time.perf_counter()
-    time.sleep(seconds)
-    t1 = time.perf_counter()
-    updates = [u for u in probe.updates_of("/hand/cylinders") if t0 <= u.time < t1]
-    got = [u for u in updates if "batched_positions" in u.props]  # one a pose shown
-    probe.close()
-    print(json.dumps({"received_per_s": len(got) / (t1 - t0)}))
+    # the cylinders' positions: one update a pose shown
+    received = updates_per_s(url, "/hand/cylinders", "batched_positions", seconds)
+    print(json.dumps({"received_per_s": received}))
 
 
 def played_in_viewer(seconds: float) -> None:

@@ -44,7 +44,6 @@ import argparse
 import contextlib
 import json
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -65,14 +64,8 @@ from handviz.viewer.scene import frame_client  # noqa: E402
 from handviz.viewer.teaching import TeachPanel  # noqa: E402
 from handviz.viewer.view import ViewPanel  # noqa: E402
 from tests.support.browser import CHROMIUM, chromium, drag_handle  # noqa: E402
-from tests.support.probe import Probe  # noqa: E402
-from tests.support.serve import cpu_share, serve_process  # noqa: E402
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from tests.support.probe import Probe, updates_per_s  # noqa: E402
+from tests.support.serve import cpu_share, free_port, serve_process  # noqa: E402
 
 
 class CloudRecording:
@@ -133,15 +126,7 @@ def drag_client(url: str, path_json: str) -> dict:
 
 def stream_client(url: str, seconds: float) -> dict:
     """In its own process: point-cloud updates received per second."""
-    probe = Probe(url)
-    probe.wait(lambda p: p.value("pip_I") is not None)
-    time.sleep(1.0)
-    t0 = time.perf_counter()
-    time.sleep(seconds)
-    t1 = time.perf_counter()
-    got = [u for u in probe.updates_of("/cloud") if t0 <= u.time < t1 and "points" in u.props]
-    probe.close()
-    return {"received_per_s": len(got) / (t1 - t0)}
+    return {"received_per_s": updates_per_s(url, "/cloud", "points", seconds)}
 
 
 def run_client(*args: str) -> subprocess.Popen:

@@ -4,7 +4,6 @@ a free port, waiting for a condition."""
 from __future__ import annotations
 
 import os
-import socket
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -14,6 +13,7 @@ import pytest
 
 from handviz import HandModel
 from handviz.model.parameters import LOWER, UPPER
+from tests.support.serve import free_port  # noqa: F401 (the tests import it from here)
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -39,13 +39,6 @@ def random_poses(n: int, seed: int = 0, position_range: float = 300.0) -> np.nda
     lo = np.where(np.isfinite(LOWER), LOWER, -position_range)
     hi = np.where(np.isfinite(UPPER), UPPER, position_range)
     return rng.uniform(lo, hi, size=(n, 21))
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def wait_until(pred: Callable[[], object], timeout: float = 10.0, step: float = 0.02) -> bool:

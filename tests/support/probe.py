@@ -193,3 +193,19 @@ class Probe:
             self._ws.close()
         finally:
             self._thread.join(timeout=5)
+
+
+def updates_per_s(url: str, node: str, prop: str, seconds: float) -> float:
+    """As a tab would (connected, then 1 s to settle): the updates of ``node`` that set
+    ``prop`` received per second over ``seconds``."""
+    probe = Probe(url)
+    try:
+        probe.wait(lambda p: p.value("pip_I") is not None)
+        time.sleep(1.0)
+        t0 = time.perf_counter()
+        time.sleep(seconds)
+        t1 = time.perf_counter()
+        got = [u for u in probe.updates_of(node) if t0 <= u.time < t1 and prop in u.props]
+    finally:
+        probe.close()
+    return len(got) / (t1 - t0)
