@@ -8,6 +8,7 @@ at its frames (.npz or .json) and the animated GLB, downloaded by the browser.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 import numpy as np
@@ -17,12 +18,16 @@ from handviz.animation import AnimationError, animation_json, parse_animation
 from handviz.animation.gltf import animation_glb
 from handviz.animation.samples import samples_bytes
 from handviz.viewer.context import Panel, ViewerContext
+from handviz.viewer.scene import sent_together
 from handviz.viewer.timeline import PLAYING, Timeline, key_labels
 
 NO_KEYS = "(no keys yet)"
 #: the time shown to 0.1 ms: a frame's time k / fps is a repeating decimal at 30 fps, and a
 #: scrub back to the shown time finds the same frame
 TIME_DECIMALS = 4
+#: while playing, the time slider follows 10 times a second (each move is a message to every
+#: tab; the hand itself follows every frame)
+TIME_EVERY_S = 0.1
 
 #: the downloads: label -> (file name, content of the animation)
 EXPORTS: dict[str, tuple[str, Callable]] = {
@@ -63,6 +68,7 @@ class AnimatePanel(Panel):
         gui = ctx.gui
         self.timeline = Timeline(self._show)
         timeline = self.timeline
+        self._time_shown_at = 0.0  # time.monotonic() of the time slider's last move
         self.time = gui.add_slider(
             "Time (s)",
             min=0.0,
@@ -126,11 +132,17 @@ class AnimatePanel(Panel):
     def _show(self, theta: np.ndarray, t: float, source: str) -> None:
         """The pose and the time together: one update for every tab."""
         server = self.ctx.server
-        with server.atomic():
+        playing = source == PLAYING and self.timeline.playing
+        # a playing animation's frames come at its rate: no flush to hurry them
+        with sent_together(server, flush=not playing):
             # playing and scrubbing are not edits: no undo step
             self.ctx.store.set(theta, source, step=source != PLAYING)
-            self.time.value = round(float(t), TIME_DECIMALS)
-        server.flush()
+            if not playing or time.monotonic() - self._time_shown_at >= TIME_EVERY_S:
+                self._show_time(t)
+
+    def _show_time(self, t: float) -> None:
+        self.time.value = round(float(t), TIME_DECIMALS)
+        self._time_shown_at = time.monotonic()
 
     def _on_time(self, event: viser.GuiEvent) -> None:
         if event.client is None:
@@ -204,6 +216,8 @@ class AnimatePanel(Panel):
             self.time.max = timeline.span
             if self.time.value > timeline.span:  # keys removed from the end
                 self.time.value = timeline.time
+        if what == "state" and not timeline.playing:  # paused or ended: the exact time
+            self._show_time(timeline.time)
         self.status.content = timeline_text(timeline)
 
     # -- files ------------------------------------------------------------------------------

@@ -38,7 +38,7 @@ from handviz.model import HandModel
 from handviz.model.fingers import FINGERTIPS, JOINT_NAMES
 from handviz.model.ik import IKResult, place_palm, solve_ik
 from handviz.model.parameters import INDEX, ORIENTATION, PARAMETER_NAMES
-from handviz.viewer.scene import wxyz_from_matrices
+from handviz.viewer.scene import sent_together, wxyz_from_matrices
 from handviz.viewer.state import PANELS_EVERY_S
 
 if TYPE_CHECKING:
@@ -192,14 +192,13 @@ class Handles:
         with self._lock:
             self.shown = names
             self._place(handle_poses(self.ctx.model, self.store.theta), names)
-            with self.server.atomic():
+            with sent_together(self.server):
                 for name, control in self.controls.items():
                     control.visible = name in names
-            self.server.flush()
 
     def _place(self, poses: dict, names: Iterable[str]) -> None:
         """Move handles to their joints (with the lock held), but those being dragged."""
-        with self.server.atomic():
+        with sent_together(self.server):
             for name in names:
                 if name in self._dragging:
                     continue
@@ -208,7 +207,6 @@ class Handles:
                 control.position = position
                 if name == PALM:
                     control.wxyz = wxyz
-        self.server.flush()
 
     def _pose_changed(self, theta: np.ndarray, source: str) -> None:
         with self._lock:

@@ -3,14 +3,15 @@
 The hand is drawn as two batched meshes (one unit cylinder and one unit box, instanced per
 primitive with per-axis scales), so a new pose is one update of positions and orientations per
 node rather than 16 node updates. The depth frame's points are one point cloud node whose
-arrays are replaced in place. Every update is grouped with ``server.atomic()`` and sent at once
-with ``server.flush()`` (otherwise viser waits for its 1/60 s window).
+arrays are replaced in place. Every update is grouped and sent at once by :func:`sent_together`
+(otherwise viser waits for its 1/60 s window).
 """
 
 from __future__ import annotations
 
+import contextlib
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import trimesh
@@ -31,9 +32,41 @@ CAMERA_TO_WORLD_WXYZ = (0.0, 1.0, 0.0, 0.0)
 
 
 def wxyz_from_matrices(rot: np.ndarray) -> np.ndarray:
-    """Unit quaternions (N, 4), scalar first, of rotation matrices (N, 3, 3)."""
-    xyzw = Rotation.from_matrix(rot).as_quat()
+    """Unit quaternions (N, 4), scalar first, of rotation matrices (N, 3, 3).
+
+    The matrices are taken as rotations (the model's frames are): SciPy's checks of that cost
+    more than the conversion, which runs for every pose shown."""
+    xyzw = Rotation.from_matrix(rot, assume_valid=True).as_quat()
     return np.ascontiguousarray(np.roll(xyzw, 1, axis=-1))
+
+
+_nesting = threading.local()
+
+
+@contextlib.contextmanager
+def sent_together(
+    target: viser.ViserServer | viser.ClientHandle, flush: bool = True
+) -> Iterator[None]:
+    """Group the messages of the block (viser's ``atomic``) and send them at once when the
+    outermost such block of this thread ends: however many drawings a change reaches, one
+    message window and one wake of viser's event loop.
+
+    ``flush`` (the outermost block's) also cuts viser's wait of 1/60 s before its next window:
+    wanted for a reply to the user's hand, not for frames that come every 1/30 s anyway (each
+    flush wakes the event loop once more)."""
+    depth: dict[int, int] = _nesting.__dict__.setdefault("depth", {})
+    key = id(target)
+    outermost = key not in depth
+    depth[key] = depth.get(key, 0) + 1
+    try:
+        with target.atomic():
+            yield
+    finally:
+        depth[key] -= 1
+        if outermost:
+            del depth[key]
+            if flush:
+                target.flush()
 
 
 def segment_title(segment: str) -> str:
@@ -102,11 +135,10 @@ def frame_client(client: viser.ClientHandle, points: np.ndarray, fill: float = 0
     width = max(int(camera.image_width), 1)
     covered = min(PANEL_WIDTH_PX / width, 0.5)
     position, look_at = framing(points, camera.fov, camera.aspect, covered, fill)
-    with client.atomic():
+    with sent_together(client):
         camera.up_direction = (0.0, 1.0, 0.0)
         camera.position = position
         camera.look_at = look_at
-    client.flush()
 
 
 class HandDrawing:
@@ -183,11 +215,10 @@ class HandDrawing:
 
     def placements(self, frames: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """(wxyz, position) of every instance, per node, for segment frames (15, 4, 4)."""
-        out = []
-        for _, segs, rest in self._groups:
-            tf = frames[segs] @ rest
-            out.append((wxyz_from_matrices(tf[:, :3, :3]), tf[:, :3, 3].copy()))
-        return out
+        tfs = [frames[segs] @ rest for _, segs, rest in self._groups]
+        wxyz = wxyz_from_matrices(np.concatenate(tfs)[:, :3, :3])  # one conversion for all
+        ends = np.cumsum([len(tf) for tf in tfs])[:-1]
+        return [(q, tf[:, :3, 3].copy()) for q, tf in zip(np.split(wxyz, ends), tfs, strict=True)]
 
     def update(self, frames: np.ndarray) -> None:
         for (handle, _, _), (wxyz, pos) in zip(self._groups, self.placements(frames), strict=True):
@@ -328,6 +359,8 @@ class SceneDrawing:
 
     def set_sensor_visible(self, visible: bool) -> None:
         with self.lock:
+            if visible == self.sensor_visible:
+                return  # the teaching panel says so at every redraw
             self.sensor_visible = visible
             if self.sensor is not None:
                 self.sensor.visible = visible
@@ -356,13 +389,12 @@ class SceneDrawing:
         pose = self.model.forward(theta)
         with self.lock:
             self.frames, self.joints = pose.frame_array, pose.joint_array
-            with self.server.atomic():
+            with sent_together(self.server):
                 self.hand.update(self.frames)
                 if self.joint_axes.visible:
                     self._update_joint_frames()
                 if self.labels_visible:
                     self._update_labels()
-            self.server.flush()
 
     def set_model(self, model: HandModel) -> None:
         """Draw the hand as ``model``'s (the other side) from the next :meth:`show_pose`."""
@@ -373,7 +405,7 @@ class SceneDrawing:
     def show_ghost(self, theta: np.ndarray | None, side: str = "right") -> None:
         """The ground truth ``theta`` (None hides it) as a hand of ``side``."""
         with self.lock:
-            with self.server.atomic():
+            with sent_together(self.server):
                 if theta is None:
                     self.ghost.visible = False
                 else:
@@ -382,7 +414,6 @@ class SceneDrawing:
                         self.ghost.set_model(model)
                     self.ghost.update(model.forward(theta, clamp=True).frame_array)
                     self.ghost.visible = True
-            self.server.flush()
 
     def set_joint_frames_visible(self, visible: bool) -> None:
         with self.lock:
@@ -394,12 +425,11 @@ class SceneDrawing:
     def set_labels_visible(self, visible: bool) -> None:
         with self.lock:
             self.labels_visible = visible
-            with self.server.atomic():
+            with sent_together(self.server):
                 if visible:
                     self._update_labels()
                 for label in self.labels:
                     label.visible = visible
-            self.server.flush()
 
     def _update_joint_frames(self) -> None:
         f = self.frames[_JOINT_SEGMENT_INDEX]
@@ -416,7 +446,7 @@ class SceneDrawing:
         pts = np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 3)
         cols = depth_colours(pts) if colours is None else np.asarray(colours, np.uint8)
         with self.lock:
-            with self.server.atomic():
+            with sent_together(self.server):
                 if len(pts):
                     # points and colours together: a changed count must change both at once
                     self.cloud.points = pts
@@ -424,7 +454,6 @@ class SceneDrawing:
                 self.cloud.visible = len(pts) > 0 and not self.points_hidden
                 self._cloud_count = len(pts)
                 self._cloud_drawn = pts + self._cloud_offset()
-            self.server.flush()
 
     def recolour_points(self, colours: np.ndarray) -> None:
         with self.lock:
@@ -447,11 +476,10 @@ class SceneDrawing:
         """The marker at a point of the frame's world (drawn where its points are), or none."""
         with self.lock:
             self._hand_point = None if point is None else np.asarray(point, dtype=float)
-            with self.server.atomic():
+            with sent_together(self.server):
                 if point is not None:
                     self.hand_point.position = tuple(self._hand_point + self._cloud_offset())
                 self.hand_point.visible = point is not None
-            self.server.flush()
 
     def set_cloud_apart(self, apart: bool) -> None:
         with self.lock:

@@ -41,8 +41,9 @@ HISTORY_STEPS = 1000
 #: the source of a pose that changes every frame by itself: an animation playing or scrubbed
 STREAMING = "animation"
 #: how often the panels follow a streaming pose (s): every frame, their 60-odd messages were
-#: most of a playing server's work
-PANELS_EVERY_S = 0.25
+#: most of a playing server's work; at 4 a second they still were the larger part of its
+#: messages (the hand's four a frame are the rest)
+PANELS_EVERY_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -251,30 +252,53 @@ class PoseStore:
 
 class _Throttled:
     """A listener that hears of :data:`STREAMING` changes at most every ``every_s``: one too
-    soon is skipped, and a timer then tells it the latest pose."""
+    soon is skipped, and the latest pose is told once the time has come.
+
+    The catching up is one thread that lives while changes stream (a timer thread per catch-up
+    cost more than the panels it throttles) and ends after :attr:`IDLE_S` without any."""
+
+    IDLE_S = 2.0
 
     def __init__(self, listener: Listener, every_s: float, latest: Callable[[], np.ndarray]):
         self._listener, self._every_s, self._latest = listener, every_s, latest
-        self._lock = threading.Lock()
+        self._cond = threading.Condition()
         self._last = 0.0  # time.monotonic() of the last call
-        self._timer: threading.Timer | None = None
+        self._owed: str | None = None  # the source of a skipped change not yet told
+        self._thread: threading.Thread | None = None
 
     def __call__(self, theta: np.ndarray, source: str) -> None:
-        with self._lock:
-            wait = self._last + self._every_s - time.monotonic()
-            if source == STREAMING and wait > 0:
-                if self._timer is None:
-                    self._timer = threading.Timer(wait, self._catch_up, (source,))
-                    self._timer.daemon = True
-                    self._timer.start()
+        with self._cond:
+            if source == STREAMING and self._last + self._every_s > time.monotonic():
+                owed_already, self._owed = self._owed is not None, source
+                if self._thread is None:
+                    self._thread = threading.Thread(
+                        target=self._catch_up, name="handviz-throttle", daemon=True
+                    )
+                    self._thread.start()
+                elif not owed_already:  # (waking it at every change would cost a switch)
+                    self._cond.notify()
                 return
-            self._last = time.monotonic()
+            self._last, self._owed = time.monotonic(), None
         self._listener(theta, source)
 
-    def _catch_up(self, source: str) -> None:
-        with self._lock:
-            self._timer, self._last = None, time.monotonic()
-        _call(self._listener, self._latest(), source)
+    def _catch_up(self) -> None:
+        with self._cond:
+            while True:
+                if self._owed is None and not self._cond.wait_for(
+                    lambda: self._owed is not None, timeout=self.IDLE_S
+                ):
+                    self._thread = None
+                    return
+                wait = self._last + self._every_s - time.monotonic()
+                if wait > 0:
+                    self._cond.wait(timeout=wait)
+                    continue
+                source, self._owed, self._last = self._owed, None, time.monotonic()
+                self._cond.release()
+                try:
+                    _call(self._listener, self._latest(), source)
+                finally:
+                    self._cond.acquire()
 
 
 def _call(listener: Callable, *args: Any) -> None:

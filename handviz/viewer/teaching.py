@@ -28,7 +28,13 @@ from handviz.model.fingers import FINGER, FINGER_JOINTS, FINGER_SEGMENTS, SEGMEN
 from handviz.model.kinematics import Factor, rot_x, rot_y, rot_z
 from handviz.model.parameters import N_PARAMETERS
 from handviz.viewer.context import Panel, ViewerContext
-from handviz.viewer.scene import HandDrawing, frame_client, segment_title, wxyz_from_matrices
+from handviz.viewer.scene import (
+    HandDrawing,
+    frame_client,
+    segment_title,
+    sent_together,
+    wxyz_from_matrices,
+)
 from handviz.viewer.state import PANELS_EVERY_S, LatestWorker
 
 PATH_SAMPLES = 16  # line segments drawn per factor (arcs for rotations)
@@ -465,7 +471,7 @@ class TeachPanel(Panel):
         n = len(steps) - 1
         show = bool(self.show.value)
         self.ctx.scene.set_sensor_visible(not show)  # at the world origin: in the way
-        with self.server.atomic():
+        with sent_together(self.server):
             for node in (
                 self.segment_node,
                 self.path_node,
@@ -513,7 +519,6 @@ class TeachPanel(Panel):
                     name, rest_joint = joint
                     self.joint_node.position = (step.partial @ np.append(rest_joint, 1.0))[:3]
                     self.joint_label.text = f"{name} = T(θ) · rest {name}"
-        self.server.flush()
 
     def _draw_frames(self, step: Step) -> None:
         """For a rotation: the frame it turns about, at the origin of the point's coordinates

@@ -161,3 +161,27 @@ def test_a_throttled_listener_hears_a_streaming_pose_seldom_but_always_its_last(
     store.set_values({"pip_I": 20.0}, "slider")
     store.set_values({"pip_I": 21.0}, "slider")
     assert slow[2:] == [(20.0, "slider"), (21.0, "slider")]
+
+
+def test_a_throttled_listeners_catching_up_ends_when_the_stream_does(monkeypatch):
+    from handviz.viewer import state
+
+    monkeypatch.setattr(state._Throttled, "IDLE_S", 0.2)
+    store = PoseStore()
+    slow = []
+    store.subscribe(lambda theta, source: slow.append(theta[INDEX["pip_I"]]), 0.5)
+    throttled = store._listeners[-1]
+    for burst in range(2):  # a stream, a pause longer than IDLE_S, a stream again
+        for k in range(1, 6):
+            store.set_values({"pip_I": float(10 * burst + k)}, STREAMING, step=False)
+        thread = throttled._thread  # started by the first change skipped
+        assert thread is not None and thread.is_alive()
+        assert wait_until(lambda burst=burst: slow[-1] == 10 * burst + 5, timeout=5.0)
+        assert wait_until(lambda: throttled._thread is None, timeout=5.0)
+        thread.join(timeout=5.0)
+        assert not thread.is_alive()  # no thread left behind by an idle viewer
+        time.sleep(0.5)  # the next stream's first change is heard at once
+    # each stream's first change at once and its last one in the end (a slow machine may tell
+    # some between too)
+    assert slow[0] == 1.0 and 5.0 in slow and 11.0 in slow and slow[-1] == 15.0
+    assert slow == sorted(slow)

@@ -178,6 +178,13 @@ def test_the_animate_panel_is_one_timeline_for_every_tab(make_app, model):
         assert tab_b.wait(lambda p: p.value("Time (s)") > 0.1, 5)
         tab_a.click("Pause animation")
         assert wait_until(lambda: not panel.timeline.playing)
+        # paused: every tab's slider has the exact time of the pose shown (while playing it
+        # follows only ten times a second)
+        paused_at = panel.timeline.time
+        assert tab_a.wait(lambda p: p.value("Time (s)") == round(paused_at, 4))
+        assert tab_b.wait(lambda p: p.value("Time (s)") == round(paused_at, 4))
+        frame = round(paused_at * panel.timeline.fps)
+        np.testing.assert_allclose(app.store.theta, panel.timeline.pose_at_frame(frame))
         # playing is no edit: no undo step, and undo goes back past it
         assert not np.array_equal(app.store.theta, key_pose)
         assert app.store.history.undo_steps == steps
