@@ -495,12 +495,14 @@ class AnnotatePanel(Panel):
             key = (opened.feed, frame.index, revision)
             if key == self._loaded:
                 return  # shown already: a frame shown again keeps the edits made since
-            theta = opened.annotations.pose(frame.index)
+            saved = opened.annotations.annotation(frame.index)
+            if saved is None:
+                saved = opened.annotations.fitted().get(frame.index)
         except AnnotationError:
             return
         self._loaded = key
-        if theta is not None:
-            self.ctx.store.set(theta, SAVED_POSE)
+        if saved is not None and saved.theta is not None:  # its pose and side, one change
+            self.ctx.store.set(saved.theta, SAVED_POSE, side=saved.side)
 
 
 def propagation_text(results: list[Propagation]) -> str:

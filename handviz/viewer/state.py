@@ -158,15 +158,18 @@ class PoseStore:
         *,
         gesture: Hashable | None = None,
         step: bool = True,
+        side: str | None = None,
     ) -> bool:
-        """Replace the pose (checked against the ranges: ParameterError names a bad value).
+        """Replace the pose (checked against the ranges: ParameterError names a bad value),
+        and with ``side`` the side too, as one change.
 
         ``gesture`` and ``step``: how the change enters the history (module docstring).
         Returns whether anything changed.
         """
         arr, _ = prepare_theta(theta)
+        side = None if side is None else _checked_side(side)
         with self._lock:
-            told = self._apply(arr, None, gesture, step)
+            told = self._apply(arr, side, gesture, step)
         return self._tell(told, source)
 
     def set_values(

@@ -180,6 +180,22 @@ def test_a_frame_shown_paused_shows_its_saved_pose(make_app, fist_npz):
     go_to(app, 0)
     go_to(app, 4)
     assert app.store.value("pip_M") == 20.0
+    panel.show_saved.value = True
+    # a left hand's annotation: its side too, in one step that one undo takes back
+    left = rec.theta[6].copy()
+    store.set(6, left, side="left")
+    before = (app.store.theta, app.store.side)
+    go_to(app, 6)
+    assert wait_until(lambda: app.store.side == "left" and np.array_equal(app.store.theta, left))
+    assert app.store.undo()
+    np.testing.assert_array_equal(app.store.theta, before[0])
+    assert app.store.side == before[1] == "right"
+    # a frame propagation fitted (no annotation): its fitted pose and side
+    fitted = rec.theta[7].copy()
+    fitted[12] = 21.0
+    store.set_fitted([FittedPose(7, fitted, "left", "ok", "", seed=6, direction="forwards")])
+    go_to(app, 7)
+    assert wait_until(lambda: app.store.side == "left" and np.array_equal(app.store.theta, fitted))
 
 
 def test_reopening_the_recording_loads_its_annotations(make_app, fist_npz):
