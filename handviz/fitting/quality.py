@@ -71,7 +71,7 @@ class QualitySettings(Knobs):
     min_explained: float = 0.95
     #: where a right and a left fit are both ok, the kept one's energy must be below this share
     #: of the other's, else the side is in doubt (:func:`~handviz.fitting.results.most_trusted`)
-    side_margin: float = 0.8
+    side_margin: float = 0.75
     # failed below / above these
     fail_model_on_data: float = 0.45
     fail_data_on_model: float = 0.4
@@ -80,7 +80,15 @@ class QualitySettings(Knobs):
 
 @dataclass(frozen=True)
 class FitQuality:
-    """The measures (shares, 0 to 1), the verdict and its reason in words."""
+    """The measures (shares, 0 to 1, but ``side_ratio``), the verdict and its reason in words.
+
+    ``hidden``: the share of the model's silhouette behind a nearer surface (a held object, the
+    other hand), which ``model_on_data`` leaves out: there the frame says nothing of the model.
+    ``side_ratio``: where both hands were fitted, this fit's energy over the other side's fit's
+    (NaN where one side was): near 1 or above, the other hand explains the points about as well,
+    and the side (so the pose) is in doubt whatever the other's verdict
+    (:func:`~handviz.fitting.results.most_trusted`).
+    """
 
     model_on_data: float
     data_on_model: float
@@ -89,15 +97,21 @@ class FitQuality:
     explained: float
     verdict: str
     reason: str
+    hidden: float = 0.0
+    side_ratio: float = float("nan")
 
     def as_dict(self) -> dict:
         out = asdict(self)
         for k, v in out.items():
-            if isinstance(v, float):
-                out[k] = round(v, 4)
+            if isinstance(v, float):  # JSON has no NaN: a measure not taken is null
+                out[k] = None if np.isnan(v) else round(v, 4)
         return out
 
 
+_PALM = SEGMENT_NAMES.index("palm")
+#: depths of two drawings of one surface agree within this (mm): the palm's own drawing is the
+#: model's nearest surface where it is no farther than this
+_SAME_SURFACE_MM = 0.5
 # the four fingers (the thumb points aside: beyond its tip there is no arm to find)
 _TIPS = [JOINT_NAMES.index(f.tip) for f in FINGER_TABLE if f.coupled]
 _DISTAL = [SEGMENT_NAMES.index(f.segment_names[-1]) for f in FINGER_TABLE if f.coupled]
@@ -146,25 +160,45 @@ def _surface_samples(data: ModelData, spacing: float) -> tuple[np.ndarray, np.nd
     return out
 
 
-def model_depth(data: ModelData, theta: np.ndarray, image: ImageEvidence, spacing: float):
+def model_depth(
+    data: ModelData,
+    theta: np.ndarray,
+    image: ImageEvidence,
+    spacing: float,
+    only: np.ndarray | None = None,
+) -> np.ndarray:
     """The posed model drawn into the crop of ``image``: camera Z (mm) of its nearest surface at
     each crop pixel, inf where the model is not (surface samples z-buffered, each filling the
-    pixel it falls in and its 3 x 3 neighbourhood, so that no gaps open between samples)."""
+    pixel it falls in and its 3 x 3 neighbourhood, so that no gaps open between samples).
+    ``only``: (K,) bool, the primitives to draw (default all)."""
+    samples = _project(data, PoseBatch.compute(data, theta[None]), image, spacing)
+    if only is not None:
+        samples = tuple(a[only[samples[3]]] for a in samples)
+    return _zbuffer(*samples[:3], image.mask.shape)
+
+
+def _project(data: ModelData, batch: PoseBatch, image: ImageEvidence, spacing: float) -> tuple:
+    """The crop pixel (row, col), camera Z and primitive of each of the posed model's surface
+    samples that falls in the crop."""
     local, prim = _surface_samples(data, spacing)
-    batch = PoseBatch.compute(data, theta[None])
     tf = batch.transforms[0][prim]  # (S, 4, 4)
     world = np.einsum("sij,sj->si", tf[:, :3, :3], local) + tf[:, :3, 3]
     z = -world[:, 2]
     front = z > 1.0
-    world, z = world[front], z[front]
+    world, z, prim = world[front], z[front], prim[front]
     u = image.fx * world[:, 0] / z + image.cx - image.u0
     v = image.fy * -world[:, 1] / z + image.cy - image.v0
     h, w = image.mask.shape
     col, row = np.floor(u + 0.5).astype(int), np.floor(v + 0.5).astype(int)
     inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
-    out = np.full((h, w), np.inf)
-    np.minimum.at(out, (row[inside], col[inside]), z[inside])
-    # close the gaps between samples (a pixel between drawn ones takes their nearest depth)
+    return row[inside], col[inside], z[inside], prim[inside]
+
+
+def _zbuffer(row: np.ndarray, col: np.ndarray, z: np.ndarray, shape: tuple) -> np.ndarray:
+    """The nearest Z of the samples at each pixel, the gaps between samples closed (a pixel
+    between drawn ones takes their nearest depth); inf where nothing is drawn."""
+    out = np.full(shape, np.inf)
+    np.minimum.at(out, (row, col), z)
     filled = ndimage.minimum_filter(out, size=3, mode="constant", cval=np.inf)
     closed = ndimage.binary_erosion(np.isfinite(filled), _SQUARE, border_value=1)
     return np.where(np.isfinite(out) | closed, np.minimum(out, filled), np.inf)
@@ -183,34 +217,54 @@ def measure_quality(
     s = settings or QualitySettings()
     depth = -float(theta[2])  # the wrist's camera Z: the hand's distance, near enough
     spacing = max(s.sample_px * max(depth, 100.0) / image.fx, s.min_sample_mm)
-    model = model_depth(data, theta, image, round(spacing * 2) / 2)
+    batch = PoseBatch.compute(data, theta[None])
+    row, col, z, prim = _project(data, batch, image, round(spacing * 2) / 2)
+    model = _zbuffer(row, col, z, image.mask.shape)
+    on_palm = data.primitives.segment[prim] == _PALM
+    palm = _zbuffer(row[on_palm], col[on_palm], z[on_palm], image.mask.shape)
     drawn = np.isfinite(model)
     hand = image.mask
     # both ways with a pixel of tolerance: outlines that differ by a pixel agree
     near_hand = ndimage.binary_dilation(hand, _SQUARE)
     near_model = ndimage.binary_dilation(drawn, _SQUARE)
-    model_on_data = float((drawn & near_hand).sum()) / max(float(drawn.sum()), 1.0)
-    data_on_model = float((hand & near_model).sum()) / max(float(hand.sum()), 1.0)
     seen = image.scene if image.scene is not None else np.where(hand, image.depth, 0.0)
+    model_on_data, hidden = _model_on_data(model, palm, near_hand, seen, s)
+    data_on_model = float((hand & near_model).sum()) / max(float(hand.sum()), 1.0)
     # free space inside the model's outline (at the outline a pixel sees both)
     inner = ndimage.binary_erosion(drawn, _SQUARE)
     seen_there = np.where(inner, seen, 0.0)
     through = inner & (seen_there > 0) & (seen_there > model + s.free_space_margin_mm)
     free_space = float(through.sum()) / max(float((inner & (seen_there > 0)).sum()), 1.0)
-    past_tips = _past_tips(data, theta, image, model, seen, s)
+    past_tips = _past_tips(batch, image, model, seen, s)
     distances = np.asarray(distances)
     explained = float((distances <= s.explained_mm).mean()) if len(distances) else 0.0
     verdict, reason = _verdict(model_on_data, data_on_model, free_space, past_tips, explained, s)
     return FitQuality(
-        model_on_data, data_on_model, free_space, past_tips, explained, verdict, reason
+        model_on_data, data_on_model, free_space, past_tips, explained, verdict, reason, hidden
     )
 
 
-def _past_tips(data, theta, image, model, seen, s: QualitySettings) -> float:
+def _model_on_data(model, palm, near_hand, seen, s: QualitySettings) -> tuple[float, float]:
+    """``model_on_data`` and ``hidden`` (see :class:`FitQuality`) from the model's and the
+    palm's drawings: the model's silhouette off the hand mask is judged by what the sensor saw
+    there. A nearer surface hides the model (a held object, the other hand): no evidence either
+    way, left out. A surface at the palm's own depth is the hand the segmentation left out (a
+    wrist cut short): on the data. Anything else (the background, or a finger over an
+    unsegmented surface: an arm, an object) lies off the hand."""
+    drawn = np.isfinite(model)
+    off = drawn & ~near_hand & (seen > 0)
+    hidden = off & (seen < model - s.free_space_margin_mm)
+    palm_shown = np.isfinite(palm) & (palm <= model + _SAME_SURFACE_MM)
+    beside = off & palm_shown & (np.abs(seen - model) <= s.free_space_margin_mm)
+    judged = max(float((drawn & ~hidden).sum()), 1.0)
+    on = float((drawn & near_hand).sum() + beside.sum())
+    return on / judged, float(hidden.sum()) / max(float(drawn.sum()), 1.0)
+
+
+def _past_tips(batch: PoseBatch, image, model, seen, s: QualitySettings) -> float:
     """The share of probes beyond the outstretched fingertips that land on a surface at the
     fingertip's depth (probes on the model's own silhouette, a curled finger's over its palm,
     do not count)."""
-    batch = PoseBatch.compute(data, theta[None])
     joints = batch.joints()[0]
     frames = batch.frames[0]
     h, w = model.shape
@@ -234,10 +288,23 @@ def _past_tips(data, theta, image, model, seen, s: QualitySettings) -> float:
 
 
 def judge(quality: FitQuality, settings: QualitySettings) -> tuple[str, str]:
-    """The verdict and its reason of a quality's measures under (other) thresholds."""
+    """The verdict and its reason of a quality's measures under (other) thresholds, the side's
+    doubt (``side_ratio`` from ``side_margin`` on) included."""
     q = quality
-    return _verdict(q.model_on_data, q.data_on_model, q.free_space, q.past_tips, q.explained,
-                    settings)  # fmt: skip
+    verdict, reason = _verdict(q.model_on_data, q.data_on_model, q.free_space, q.past_tips,
+                               q.explained, settings)  # fmt: skip
+    if verdict == "ok" and side_in_doubt(q.side_ratio, settings.side_margin):
+        return "doubtful", (
+            f"the other hand fits about as well (energy ratio {q.side_ratio:.2f}): "
+            "the side is in doubt; say which hand it is"
+        )
+    return verdict, reason
+
+
+def side_in_doubt(side_ratio: float, side_margin: float) -> bool:
+    """Whether a fit's energy is not below ``side_margin`` of the other side's fit's (NaN, one
+    side fitted: no doubt)."""
+    return bool(side_ratio >= side_margin)
 
 
 def _verdict(model_on_data, data_on_model, free_space, past_tips, explained, s) -> tuple:

@@ -16,7 +16,7 @@ from handviz.fitting.energies.data_to_model import (
     nearest_distance,
 )
 from handviz.fitting.knobs import Knobs
-from handviz.fitting.quality import FitQuality, measure_quality
+from handviz.fitting.quality import FitQuality, measure_quality, side_in_doubt
 from handviz.model.geometry import JOINT_NAMES
 from handviz.model.jacobians import ModelData, PoseBatch
 from handviz.model.parameters import LOWER, PARAMETER_NAMES, UPPER
@@ -157,25 +157,26 @@ def trust(result: FitResult) -> tuple[int, float]:
 
 def most_trusted(fits: Sequence[FitResult], side_margin: float) -> FitResult:
     """The most trusted of fits of one frame (:func:`trust`). Where they are a right and a left
-    hand, both ok, and the kept one's energy is not below ``side_margin`` times the other's,
-    the side is in doubt (a flat hand seen from the front looks much like the other hand seen
-    from the back), and the kept fit says so: doubtful, with both energies in its reason."""
+    hand, the kept one's quality records its energy over the other's (``side_ratio``); if it is
+    ok and that ratio is not below ``side_margin``, the side is in doubt (a flat hand seen from
+    the front looks much like the other hand seen from the back; a hand whose other side
+    explains the points as well but is doubtful is no better settled), and the kept fit says
+    so: doubtful, with both energies in its reason."""
     ranked = sorted(fits, key=trust)
     best = ranked[0]
     rival = next((f for f in ranked[1:] if f.side != best.side), None)
-    if (
-        rival is None
-        or best.quality is None
-        or best.verdict != "ok"
-        or rival.verdict != "ok"
-        or best.energy < side_margin * rival.energy
-    ):
+    if rival is None or best.quality is None:
         return best
-    reason = (
-        f"the {best.side} and the {rival.side} hand fit about equally well (energies "
-        f"{best.energy:.3g} and {rival.energy:.3g}): the side is in doubt; say which hand it is"
-    )
-    quality = replace(best.quality, verdict="doubtful", reason=reason)
+    ratio = best.energy / rival.energy if rival.energy > 0 else float("nan")
+    quality = replace(best.quality, side_ratio=ratio)
+    if best.verdict == "ok" and side_in_doubt(ratio, side_margin):
+        also = "" if rival.verdict == "ok" else f", though the {rival.side} fit is {rival.verdict}"
+        reason = (
+            f"the {best.side} and the {rival.side} hand fit about equally well (energies "
+            f"{best.energy:.3g} and {rival.energy:.3g}{also}): the side is in doubt; say which "
+            "hand it is"
+        )
+        quality = replace(quality, verdict="doubtful", reason=reason)
     return replace(best, quality=quality)
 
 

@@ -98,8 +98,13 @@ def test_a_side_that_the_frame_barely_prefers_is_said_to_be_in_doubt():
     assert (kept.side, kept.verdict) == ("left", "doubtful")
     assert "right" in kept.quality.reason and "left" in kept.quality.reason
     assert kept.energy == 9.0 and kept.quality.explained == 0.99
-    # a doubtful rival is no doubt about an ok fit; the verdict ranks before the energy
+    # the verdict ranks before the energy; a doubtful rival far worse is no doubt about an ok
+    # fit, one that explains the points about as well (or better) is: the side is unsettled
+    kept = most_trusted([_fit("right", 10.0), _fit("left", 20.0, "doubtful")], side_margin=0.8)
+    assert (kept.side, kept.verdict) == ("right", "ok") and kept.quality.side_ratio == 0.5
     kept = most_trusted([_fit("right", 10.0), _fit("left", 9.5, "doubtful")], side_margin=0.8)
-    assert (kept.side, kept.verdict) == ("right", "ok")
+    assert (kept.side, kept.verdict) == ("right", "doubtful")
+    reason = kept.quality.reason
+    assert "side is in doubt" in reason and "left fit is doubtful" in reason
     # one side only: nothing to doubt
     assert most_trusted([_fit("left", 3.0)], side_margin=0.8).verdict == "ok"
