@@ -76,6 +76,7 @@ def track_synthetic(model: HandModel, motions: list[str], n_frames: int, seed: i
     print(f"== tracking synthetic recordings ({n_frames} frames each, Kinect noise, seed {seed})")
     settings = FitSettings()
     all_err, cpu_times, wall_times, n_points, recoveries, lost = [], [], [], [], 0, 0
+    verdicts: dict[str, int] = {}
     for motion in motions:
         rec = synthesize(motion, n_frames=n_frames, seed=seed, noise=True, model=model)
         tracker = Tracker(model, settings)
@@ -96,6 +97,8 @@ def track_synthetic(model: HandModel, motions: list[str], n_frames: int, seed: i
                 wall_times.append(wall)
                 n_points.append(min(len(seg.points), settings.observation.frame_points))
             recoveries += result.recovered
+            if k:
+                verdicts[result.verdict] = verdicts.get(result.verdict, 0) + 1
         err = np.array(errs)
         all_err.append(err)
         print(
@@ -117,7 +120,7 @@ def track_synthetic(model: HandModel, motions: list[str], n_frames: int, seed: i
     print(
         f"  (median {np.median(cpu_times):.1f} ms CPU, {np.median(wall_times):.1f} ms wall a "
         f"frame; 90th percentile {np.percentile(cpu_times, 90):.1f} ms CPU; {recoveries} "
-        f"recoveries; {lost} frames without a hand)"
+        f"recoveries; {lost} frames without a hand; tracking verdicts {verdicts})"
     )
 
 

@@ -13,9 +13,9 @@ hands, Kinect v1, SR305-like and Azure-like sensors, the hand 0.3 to 1.2 m away)
 - segmentation >= 200 frames/s at 640 x 480 on one core (CPU time of the thread).
 
 Run: python benchmarks/scenes.py [--scenes 200] [--seed 12] [--no-fit] [--calibrate]
-The quality thresholds (handviz.fitting.quality.QualitySettings) were set on seed 11 with
-``--seed 11 --calibrate``, which searches thresholds meeting both verdict goals; the default
-seed, 12, was not looked at while setting them.
+The quality thresholds (handviz.fitting.quality.QualitySettings) were set on seeds 11, 13 and 14
+(``--seed 11 --calibrate`` searches thresholds meeting both verdict goals on one seed); the
+default seed, 12, was not looked at while setting them.
 """
 
 from __future__ import annotations

@@ -7,7 +7,12 @@ can have a residual of 2 mm. What tells them apart is what the model and the fra
 together, measured in the segmented depth image (:class:`~handviz.fitting.observation.
 ImageEvidence`, with the whole frame's depth around the hand):
 
-- ``model_on_data``: the share of the model's silhouette that lies on the observed hand;
+- ``model_on_data``: the share of the model's silhouette that lies on the observed hand. Where
+  the model lies off the hand mask, the whole frame's depth says why: behind a nearer surface
+  (a held object, the other hand) the model is hidden, and that part is left out (``hidden``
+  says how much); on a surface at the palm's own depth the palm lies on the hand the
+  segmentation cut short, and counts as on it; over anything else (the background, or a finger
+  over an unsegmented arm or object) it lies off the hand;
 - ``data_on_model``: the share of the observed hand the model's silhouette covers;
 - ``free_space``: the share of the model's visible surface where the sensor saw through it
   (a surface farther than the model by more than a margin);
@@ -15,15 +20,23 @@ ImageEvidence`, with the whole frame's depth around the hand):
   plane) that land on a
   surface at the fingertip's depth (data continuing past the fingers: the sign of a hand fitted
   to the end of a forearm, fingers along the arm);
-- ``explained``: the share of the hand's points within ``explained_mm`` of the model.
+- ``explained``: the share of the hand's points within ``explained_mm`` of the model;
+- ``side_ratio``: where both hands were fitted (``sides=("right", "left")``), this fit's energy
+  over the other side's. Energies of two fits of the same points compare; a right fit of a
+  true hand explains them far better than any left one (on the development scenes, within 15
+  mm, the ratio is 0.26 at the median, 0.7 at the 95th percentile), while a fit on the wrong
+  side, or on what the segmentation took for the hand (a held object), is no better settled
+  than its mirror image (0.84 at the median of the fits over 30 mm). From ``side_margin`` on,
+  an ok fit is doubtful whatever the other side's verdict.
 
-The verdict's thresholds (:class:`QualitySettings`) were set on a development set of random
-scenes (``benchmarks/scenes.py --seed 11``, not the benchmark's own seed) and the 19 SR305
-frames. It is a trade-off, and the measures cannot see everything: on the development set
-(120 fitted scenes) 5 of the 30 fits over 30 mm were still called ok (a finger in a wrong
-basin, or the back of the hand for the palm, that the frame agrees with), and 5 of the 77
-within 15 mm doubtful; 17 of the 19 SR305 fits are ok. Raising ``min_explained`` to 0.98 calls
-no wrong fit ok, but 7 of the 19 SR305 fits doubtful.
+The verdict's thresholds (:class:`QualitySettings`) were set on development sets of random
+scenes (``benchmarks/scenes.py --seed 11``, 13 and 14, never the benchmark's own seed, 12) and
+the 19 SR305 frames. It is a trade-off, and the measures cannot see everything: what is still
+called ok though over 30 mm is mostly a finger in a wrong basin that the frame agrees with (the
+middle finger raised for the index), a hand fitted to a held object together with the hand,
+or a hand cut off by the sensor's near range, where the other side's fit is far worse.
+Residuals would tell many of these apart on synthetic frames (2.5 to 3.9 mm against 1 to 2.3),
+but the real SR305 frames' good fits have 1.8 to 4.1 mm: the cylinders are not a real hand.
 """
 
 from __future__ import annotations
@@ -69,8 +82,9 @@ class QualitySettings(Knobs):
     max_free_space: float = 0.2
     max_past_tips: float = 0.5
     min_explained: float = 0.95
-    #: where a right and a left fit are both ok, the kept one's energy must be below this share
-    #: of the other's, else the side is in doubt (:func:`~handviz.fitting.results.most_trusted`)
+    #: where a right and a left hand were fitted, the kept one's energy must be below this share
+    #: of the other's (``side_ratio``), else the side is in doubt, whatever the other's verdict
+    #: (:func:`~handviz.fitting.results.most_trusted`)
     side_margin: float = 0.75
     # failed below / above these
     fail_model_on_data: float = 0.45
