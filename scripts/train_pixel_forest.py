@@ -2,11 +2,15 @@
 
     python scripts/train_pixel_forest.py              # the shipped forest (seeded: the same again)
     python scripts/train_pixel_forest.py --scenes 300 --out /tmp/forest.npz   # a quick one
+    python scripts/train_pixel_forest.py --stage context   # the second stage (after the first)
 
 It renders random scenes (handviz.depth.scenes, seeded), samples labelled pixels of each class
 from each, computes every candidate depth-comparison feature (handviz.depth.classifier), fits a
 scikit-learn random forest, and writes its trees in the flat form the compiled inference reads,
-with a card saying how it was made and how it scored on scenes it did not see. Needs
+with a card saying how it was made and how it scored on scenes it did not see. The second stage
+(``--stage context``, handviz/depth/data/pixel_forest_context.npz) is trained on the pixels
+segmentation asks it about, the limb pixels the first stage calls somewhat hand, with the
+first stage's class shares as segmentation computes them (so train the first stage first). Needs
 scikit-learn (pip install scikit-learn); the installed package does not.
 """
 
@@ -16,16 +20,29 @@ import argparse
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 from scipy import ndimage
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from handviz.depth.classifier import FOREST_FILE, PixelForest, coarse_grid, features  # noqa: E402
-from handviz.depth.labels import ARM, HAND, OBJECT  # noqa: E402
+from handviz.depth.camera import KINECT_V1  # noqa: E402
+from handviz.depth.classifier import (  # noqa: E402
+    CONTEXT_FOREST_FILE,
+    FOREST_FILE,
+    PixelForest,
+    coarse_grid,
+    context_features,
+    features,
+)
+from handviz.depth.labels import ARM, BACKGROUND, BODY, HAND, OBJECT  # noqa: E402
 from handviz.depth.labels import LABEL_CLASSES as LABEL_NAMES  # noqa: E402
 from handviz.depth.scenes import SCENE_KINDS, random_scene  # noqa: E402
+from handviz.depth.segmentation import SegmentationParams, _Coarse  # noqa: E402
+from handviz.depth.synthetic import KinectNoise, SceneRenderer  # noqa: E402
+from handviz.model import HandModel  # noqa: E402
+from handviz.model.parameters import LOWER, UPPER  # noqa: E402
 
 TRAIN_SEED, TEST_SEED = 7001, 7002
 #: pixels sampled from each scene, per class (hand, arm, body, object, background)
@@ -83,18 +100,82 @@ def sample(scene, rng: np.random.Generator, offs: np.ndarray):
     return features(depth, rows, cols, intr.fx, intr.fy, offs), np.concatenate(ys)
 
 
+#: the second stage's features: this many depth comparisons, and first-stage shares at offsets
+#: (lengths log-uniform 4 to 250 mm, any direction, any class; and each class at the pixel)
+CONTEXT_DEPTH, CONTEXT_SHARES = 200, 300
+#: pixels sampled from each scene's second-stage pixels, per class
+CONTEXT_PER_CLASS = (150, 400, 250, 150, 400)
+
+
+def context_offsets(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The second stage's probes (F, 4) in mm and their channels (F,): -1 a depth comparison,
+    c the first stage's share of class c at offset a."""
+    n_classes = len(LABEL_NAMES)
+    length = np.exp(rng.uniform(np.log(4.0), np.log(250.0), CONTEXT_SHARES))
+    angle = rng.uniform(0.0, 2 * np.pi, CONTEXT_SHARES)
+    share = np.zeros((CONTEXT_SHARES + n_classes, 4), dtype=np.float32)
+    share[n_classes:, 0] = length * np.cos(angle)
+    share[n_classes:, 1] = length * np.sin(angle)
+    channels = np.r_[np.arange(n_classes), rng.integers(0, n_classes, CONTEXT_SHARES)]
+    offs = np.concatenate([offsets(CONTEXT_DEPTH, rng), share])
+    return offs, np.r_[np.full(CONTEXT_DEPTH, -1), channels].astype(np.int32)
+
+
+def sample_context(scene, rng: np.random.Generator, offs: np.ndarray, channels: np.ndarray):
+    """Labelled pixels of the second stage in one scene: the pixels segmentation would ask it
+    about, with the first stage's shares as segmentation computes them."""
+    coarse = _Coarse(scene.depth, scene.intrinsics, SegmentationParams(context=False))
+    labels = scene.labels[:: coarse.s, :: coarse.s]
+    rows, cols, ys = [], [], []
+    for label, count in enumerate(CONTEXT_PER_CLASS):
+        r, c = np.nonzero(coarse.context_mask & (labels == label))
+        pick = rng.choice(len(r), min(count, len(r)), replace=False)
+        rows.append(r[pick])
+        cols.append(c[pick])
+        ys.append(np.full(len(pick), label))
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    intr = scene.intrinsics
+    fx, fy = intr.fx / coarse.s, intr.fy / coarse.s
+    x = context_features(coarse.d, coarse.first_shares, rows, cols, fx, fy, offs, channels)
+    return x, np.concatenate(ys)
+
+
 #: the kinds of view trained on, weighted towards the hard ones (a hand holding something)
 TRAIN_KINDS = {**SCENE_KINDS, "held_object": 0.3, "egocentric": 0.25, "side": 0.2}
+#: the second stage also sees this share of frames of the synthetic Kinect renderer (``handviz
+#: synth``): the model's own hand (a box of a palm, which a stage that has seen held boxes
+#: would otherwise take for one) in random poses inside the ranges, its forearm, a torso or not
+MODEL_FRAME_SHARE = 0.25
+#: the synthetic renderer's labels as the scenes' classes
+_RENDERER_CLASSES = np.array([BACKGROUND, HAND, ARM, BODY, BACKGROUND], dtype=np.uint8)
 
 
-def dataset(n: int, seed: int, rng: np.random.Generator, offs: np.ndarray):
+def model_frame(seed: int, k: int) -> SimpleNamespace:
+    """Frame k of the synthetic renderer's random poses: depth, labels and intrinsics."""
+    rng = np.random.default_rng([seed, k, 2])
+    lo = np.where(np.isfinite(LOWER), LOWER, 0.0)
+    hi = np.where(np.isfinite(UPPER), UPPER, 0.0)
+    theta = rng.uniform(lo, hi)
+    theta[:3] = rng.uniform([-150, -150, -1000], [150, 50, -450])
+    renderer = SceneRenderer(HandModel(), KINECT_V1, KinectNoise(torso=bool(rng.random() < 0.5)))
+    torso = renderer.torso_centre(theta, rng)
+    depth, labels = renderer.render(theta, torso, rng, labels=True)
+    return SimpleNamespace(depth=depth, labels=_RENDERER_CLASSES[labels], intrinsics=KINECT_V1)
+
+
+def dataset(n: int, seed: int, rng: np.random.Generator, pick_pixels, model_share: float = 0.0):
+    """Features and classes of the pixels ``pick_pixels(scene, rng)`` picks in n scenes (of
+    which ``model_share`` are the synthetic renderer's frames)."""
     xs, ys = [], []
     kinds = list(TRAIN_KINDS)
     weights = np.array([TRAIN_KINDS[k] for k in kinds])
     for k in range(n):
-        pick = np.random.default_rng([seed, k, 1]).choice(len(kinds), p=weights / weights.sum())
-        scene = random_scene(np.random.default_rng([seed, k]), kind=kinds[pick])
-        x, y = sample(scene, rng, offs)
+        if model_share and np.random.default_rng([seed, k, 3]).random() < model_share:
+            scene = model_frame(seed, k)
+        else:
+            pick = np.random.default_rng([seed, k, 1]).choice(len(kinds), p=weights / weights.sum())
+            scene = random_scene(np.random.default_rng([seed, k]), kind=kinds[pick])
+        x, y = pick_pixels(scene, rng)
         xs.append(x)
         ys.append(y)
     return np.concatenate(xs), np.concatenate(ys)
@@ -122,43 +203,71 @@ def flatten(estimators, n_classes: int) -> dict[str, np.ndarray]:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--scenes", type=int, default=1600, help="training scenes (1600)")
-    p.add_argument("--test-scenes", type=int, default=200, help="held-out scenes (200)")
+    # defaults per stage: (first, context), what the shipped forests were made with
+    p.add_argument("--scenes", type=int, help="training scenes (1600; context 1500)")
+    p.add_argument("--test-scenes", type=int, help="held-out scenes (200; context 150)")
     p.add_argument("--features", type=int, default=400, help="candidate features (400)")
-    p.add_argument("--trees", type=int, default=4)
+    p.add_argument("--trees", type=int, help="trees (4; context 2)")
     p.add_argument("--depth", type=int, default=18, help="the trees' largest depth (18)")
     p.add_argument("--min-leaf", type=int, default=10)
+    p.add_argument(
+        "--max-features", type=float, help="share of features tried a split (0.05; context 0.1)"
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the features and the forest")
-    p.add_argument("--out", type=Path, default=FOREST_FILE)
+    p.add_argument("--out", type=Path, default=None, help="where to write it (the package's)")
+    p.add_argument("--stage", choices=("first", "context"), default="first")
     args = p.parse_args()
+    first = args.stage == "first"
+    for name, defaults in (("scenes", (1600, 1500)), ("test_scenes", (200, 150)),
+                           ("max_features", (0.05, 0.1)), ("trees", (4, 2))):  # fmt: skip
+        if getattr(args, name) is None:
+            setattr(args, name, defaults[0] if first else defaults[1])
     from sklearn.ensemble import RandomForestClassifier
     from sklearn.metrics import confusion_matrix
 
     rng = np.random.default_rng(args.seed)
-    offs = offsets(args.features, rng)
+    channels, model_share = None, 0.0
+    if first:
+        offs = offsets(args.features, rng)
+        out_file = args.out or FOREST_FILE
+
+        def pick_pixels(scene, rng):
+            return sample(scene, rng, offs)
+
+    else:
+        offs, channels = context_offsets(rng)
+        out_file = args.out or CONTEXT_FOREST_FILE
+        model_share = MODEL_FRAME_SHARE
+
+        def pick_pixels(scene, rng):
+            return sample_context(scene, rng, offs, channels)
+
     t0 = time.perf_counter()
-    x, y = dataset(args.scenes, TRAIN_SEED, rng, offs)
+    x, y = dataset(args.scenes, TRAIN_SEED, rng, pick_pixels, model_share)
     print(f"{len(y):,} pixels of {args.scenes} scenes in {time.perf_counter() - t0:.0f} s")
     t0 = time.perf_counter()
     forest = RandomForestClassifier(
         n_estimators=args.trees,
         max_depth=args.depth,
         min_samples_leaf=args.min_leaf,
-        max_features=0.05,
+        max_features=args.max_features,
         n_jobs=-1,
         random_state=args.seed,
     )
     forest.fit(x, y)
     print(f"fitted in {time.perf_counter() - t0:.0f} s")
     del x
-    xt, yt = dataset(args.test_scenes, TEST_SEED, rng, offs)
+    xt, yt = dataset(args.test_scenes, TEST_SEED, rng, pick_pixels, model_share)
     cm = confusion_matrix(yt, forest.predict(xt), labels=range(len(LABEL_NAMES)))
     recall = np.diag(cm) / np.maximum(cm.sum(axis=1), 1)
     nodes = sum(e.tree_.node_count for e in forest.estimators_)
     card = (
-        f"random forest, {args.trees} trees of depth <= {args.depth} ({nodes} nodes), "
-        f"{args.features} candidate features, min leaf {args.min_leaf}, seed {args.seed}; "
-        f"trained on {len(y):,} pixels of {args.scenes} random scenes (seed {TRAIN_SEED}); "
+        ("second stage (auto-context): " if channels is not None else "")
+        + f"random forest, {args.trees} trees of depth <= {args.depth} ({nodes} nodes), "
+        f"{len(offs)} candidate features, min leaf {args.min_leaf}, seed {args.seed}; "
+        f"trained on {len(y):,} pixels of {args.scenes} random scenes (seed {TRAIN_SEED}"
+        + (f"; {model_share:g} of them the synthetic renderer's" if model_share else "")
+        + "); "
         "per-class recall on the pixels of "
         f"{args.test_scenes} unseen scenes (seed {TEST_SEED}): "
         + ", ".join(f"{n} {r:.3f}" for n, r in zip(LABEL_NAMES, recall, strict=True))
@@ -166,8 +275,8 @@ def main() -> int:
     print(card)
     print(cm)
     trees = flatten(forest.estimators_, len(LABEL_NAMES))
-    out = PixelForest(offsets=offs, classes=LABEL_NAMES, card=card, **trees)
-    path = out.save(args.out)
+    out = PixelForest(offsets=offs, classes=LABEL_NAMES, card=card, channels=channels, **trees)
+    path = out.save(out_file)
     print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
     return 0
 

@@ -25,6 +25,9 @@ import numpy as np
 
 #: where the trained forest lives (in the package)
 FOREST_FILE = Path(__file__).with_name("data") / "pixel_forest.npz"
+#: the second stage (auto-context): a forest that reads the first one's class shares around a
+#: pixel too
+CONTEXT_FOREST_FILE = FOREST_FILE.with_name("pixel_forest_context.npz")
 #: a probe outside the image or on a pixel without reading is this far behind the centre (mm)
 FAR_MM = np.float32(1000.0)
 #: features are clipped to +-this (mm): beyond it only the sign matters
@@ -80,6 +83,56 @@ def forest_loop(depth, rows, cols, fx, fy, offsets, feature, threshold, left, ri
             out[i, k] /= n_trees
 
 
+@numba.njit(cache=True, inline="always")
+def _context_feature(depth, shares, row, col, z, sx, sy, off, channel):
+    """A depth comparison (channel < 0), or the first stage's share of class ``channel`` at
+    offset a (0 outside the image: nothing is there)."""
+    if channel < 0:
+        return _feature(depth, row, col, z, sx, sy, off)
+    r = row + int(round(off[1] * sy))
+    c = col + int(round(off[0] * sx))
+    if r < 0 or c < 0 or r >= shares.shape[0] or c >= shares.shape[1]:
+        return np.float32(0.0)
+    return shares[r, c, channel]
+
+
+@numba.njit(cache=True, nogil=True)
+def context_feature_loop(depth, shares, rows, cols, fx, fy, offsets, channels, out):
+    """Every feature (F) of every pixel asked (N), depth comparisons and first-stage shares:
+    out (N, F). For training the second stage."""
+    for i in range(rows.shape[0]):
+        r, c = rows[i], cols[i]
+        z = depth[r, c]
+        sx, sy = fx / z, fy / z
+        for f in range(offsets.shape[0]):
+            out[i, f] = _context_feature(depth, shares, r, c, z, sx, sy, offsets[f], channels[f])
+
+
+@numba.njit(cache=True, nogil=True)
+def context_forest_loop(depth, shares, rows, cols, fx, fy, offsets, channels, feature, threshold,
+                        left, right, value, roots, out):  # fmt: skip
+    """Class shares (N, C) of the pixels asked by a second-stage forest, averaged over the
+    trees."""
+    n_trees = roots.shape[0]
+    n_classes = value.shape[1]
+    for i in range(rows.shape[0]):
+        r, c = rows[i], cols[i]
+        z = depth[r, c]
+        sx, sy = fx / z, fy / z
+        for k in range(n_classes):
+            out[i, k] = 0.0
+        for t in range(n_trees):
+            node = roots[t]
+            while feature[node] >= 0:
+                f = feature[node]
+                v = _context_feature(depth, shares, r, c, z, sx, sy, offsets[f], channels[f])
+                node = left[node] if v <= threshold[node] else right[node]
+            for k in range(n_classes):
+                out[i, k] += value[node, k]
+        for k in range(n_classes):
+            out[i, k] /= n_trees
+
+
 @dataclass(frozen=True)
 class PixelForest:
     """A trained forest: feature offsets and the trees, flattened (children as node indices,
@@ -94,19 +147,42 @@ class PixelForest:
     roots: np.ndarray  # (trees,) int32
     classes: tuple[str, ...]
     card: str = ""  # how it was made (the training script's summary)
+    #: a second stage's features: -1 a depth comparison, c >= 0 the first stage's share of
+    #: class c at offset a (None: a first stage, depth comparisons only)
+    channels: np.ndarray | None = None  # (F,) int32
 
     def predict(
-        self, depth: np.ndarray, rows: np.ndarray, cols: np.ndarray, fx: float, fy: float
+        self,
+        depth: np.ndarray,
+        rows: np.ndarray,
+        cols: np.ndarray,
+        fx: float,
+        fy: float,
+        shares: np.ndarray | None = None,
     ) -> np.ndarray:
         """Class shares (N, C) at pixels (rows, cols) of a depth image (mm, 0 = no reading)
         whose focal lengths are fx, fy (pixels of this image). Every pixel asked must have a
-        reading."""
+        reading. A second stage also reads ``shares`` (H, W, C), the first stage's class
+        shares of every pixel of the image (0 where it was not asked)."""
         depth = np.ascontiguousarray(depth, dtype=np.float32)
         rows = np.ascontiguousarray(rows, dtype=np.int64)
         cols = np.ascontiguousarray(cols, dtype=np.int64)
         out = np.empty((len(rows), len(self.classes)), dtype=np.float32)
-        forest_loop(depth, rows, cols, float(fx), float(fy), self.offsets, self.feature,
-                    self.threshold, self.left, self.right, self.value, self.roots, out)  # fmt: skip
+        if self.channels is None:
+            forest_loop(depth, rows, cols, float(fx), float(fy), self.offsets, self.feature,
+                        self.threshold, self.left, self.right, self.value, self.roots,
+                        out)  # fmt: skip
+            return out
+        if shares is None or shares.shape != depth.shape + (len(self.classes),):
+            raise ValueError(
+                f"a second-stage forest needs the first stage's shares, shape "
+                f"{depth.shape + (len(self.classes),)}, got "
+                f"{None if shares is None else shares.shape}"
+            )
+        shares = np.ascontiguousarray(shares, dtype=np.float32)
+        context_forest_loop(depth, shares, rows, cols, float(fx), float(fy), self.offsets,
+                            self.channels, self.feature, self.threshold, self.left, self.right,
+                            self.value, self.roots, out)  # fmt: skip
         return out
 
     def save(self, path: str | Path) -> Path:
@@ -118,6 +194,8 @@ class PixelForest:
         }
         arrays["classes"] = np.array(self.classes)
         arrays["card"] = np.array(self.card)
+        if self.channels is not None:
+            arrays["channels"] = self.channels
         return write_atomic(path, lambda fh: np.savez_compressed(fh, **arrays))
 
     @classmethod
@@ -133,6 +211,7 @@ class PixelForest:
                 roots=z["roots"].astype(np.int32),
                 classes=tuple(str(c) for c in z["classes"]),
                 card=str(z["card"]),
+                channels=z["channels"].astype(np.int32) if "channels" in z.files else None,
             )
 
 
@@ -164,6 +243,17 @@ def pixel_forest() -> PixelForest:
     return PixelForest.load(FOREST_FILE)
 
 
+@lru_cache(maxsize=1)
+def context_forest() -> PixelForest:
+    """The second stage that ships with the package (loaded once)."""
+    if not CONTEXT_FOREST_FILE.is_file():
+        raise FileNotFoundError(
+            f"the second-stage pixel classifier {CONTEXT_FOREST_FILE} is missing; "
+            "make it with: python scripts/train_pixel_forest.py --stage context"
+        )
+    return PixelForest.load(CONTEXT_FOREST_FILE)
+
+
 def features(
     depth: np.ndarray, rows: np.ndarray, cols: np.ndarray, fx: float, fy: float, offsets
 ) -> np.ndarray:
@@ -172,4 +262,24 @@ def features(
     out = np.empty((len(rows), len(offsets)), dtype=np.float32)
     feature_loop(depth, np.asarray(rows, np.int64), np.asarray(cols, np.int64), float(fx),
                  float(fy), np.ascontiguousarray(offsets, np.float32), out)  # fmt: skip
+    return out
+
+
+def context_features(
+    depth: np.ndarray,
+    shares: np.ndarray,
+    rows: np.ndarray,
+    cols: np.ndarray,
+    fx: float,
+    fy: float,
+    offsets,
+    channels,
+) -> np.ndarray:
+    """Every second-stage feature of the pixels asked (N, F), for training."""
+    depth = np.ascontiguousarray(depth, dtype=np.float32)
+    out = np.empty((len(rows), len(offsets)), dtype=np.float32)
+    context_feature_loop(depth, np.ascontiguousarray(shares, np.float32),
+                         np.asarray(rows, np.int64), np.asarray(cols, np.int64), float(fx),
+                         float(fy), np.ascontiguousarray(offsets, np.float32),
+                         np.ascontiguousarray(channels, np.int32), out)  # fmt: skip
     return out

@@ -13,8 +13,10 @@ reads as hand, arm, body, object or background (:mod:`handviz.depth.classifier`)
    Whatever is thicker than ``body_half_width_mm`` (torso, head, wall) is body, together with
    what lies within that distance of it in the same surface (a morphological opening). What is
    left are limbs: arms and hands, which are thinner, and things of their size. The forest
-   classifies the limb pixels; those it calls an object or a body (a held bottle, a bowl, a
-   head) leave the limbs.
+   classifies the limb pixels, and a second forest (auto-context) those the first is unsure are
+   hand, reading the first one's classes around them too; what they call an object or a body
+   (a held bottle, a bowl, a head) leaves the limbs, and the fingers beyond a held object join
+   the hand through it.
 3. Limbs of hand size are candidates. A limb's anchor is where it leaves the image or joins a
    body; the point farthest from it starts the search for the tip. The arm's axis is the
    principal direction of the forearm part (``forearm_window`` hand lengths from there), the tip
@@ -44,7 +46,7 @@ import numpy as np
 from scipy import ndimage as ndi
 
 from handviz.depth.camera import Intrinsics, camera_to_world
-from handviz.depth.classifier import coarse_stride, pixel_forest
+from handviz.depth.classifier import coarse_stride, context_forest, pixel_forest
 from handviz.depth.frames import DepthFrame
 from handviz.depth.labels import ARM, BODY, HAND, OBJECT
 
@@ -100,16 +102,30 @@ class SegmentationParams:
     #: cut, from labels_overrule_weak_mm
     labels_overrule_mm: float = 40.0
     labels_overrule_weak_mm: float = 20.0
+    #: ... and from this far when the turn lies on the elbow side of the profile's wrist (a
+    #: palm seen edge-on is no wider than the forearm for its first few cm)
+    labels_overrule_elbow_mm: float = 20.0
     label_turn_mm: float = 30.0
     label_turn_step: float = 0.6
     #: a try cut at a wrist whose hand part the forest calls hand this surely (mean share)
     #: is not tried the other way round
     sure_hand_share: float = 0.5
+    #: pixels of a hand part's elbow half whose arm share exceeds their hand share by this
+    #: much leave it (a forearm pointing away from the camera, its wrist unseen in the profile)
+    sure_arm_lead: float = 0.5
     #: a try whose hand part the forest calls hand less than this (mean share) is no hand
     min_hand_share: float = 0.1
     #: the forest reads every other limb pixel (a checkerboard; the rest take their
     #: neighbours' classes): half the time, the same hands
     classify_checkerboard: bool = True
+    #: the second stage (auto-context, :data:`handviz.depth.classifier.CONTEXT_FOREST_FILE`)
+    #: reads the limb pixels the first calls hand at least this surely (mean share) ...
+    context: bool = True
+    context_min_hand_share: float = 0.2
+    #: ... and less surely than this; on every other row of the checkerboard (a quarter of
+    #: the pixels; the smoothing spreads its classes to the others)
+    context_max_hand_share: float = 0.7
+    context_sparse: bool = True
     #: what the forest calls an object or a body leaves the limbs in pieces of this size
     min_other_area_mm2: float = 1200.0
     min_other_share: float = 0.55
@@ -275,7 +291,7 @@ class _Coarse:
         self.mm_per_px = d * np.float32(s / f)  # the coarse pixel pitch at each depth
         self.body = body = self._body(lab, d, s * 2, f, p)
         limbs = surf & ~body
-        other = self._classify(limbs, intr, p)
+        self.other = other = self._classify(limbs, intr, p)
         self.limb_mask = limbs & ~other
         self.limbs, self.n_limbs = ndi.label(self.limb_mask, structure=_CROSS)
         # where a limb joins a body of the same surface, and where it leaves the image
@@ -308,6 +324,8 @@ class _Coarse:
         self.cls = np.zeros(d.shape, dtype=np.uint8)
         self.hand_share = np.zeros(d.shape, dtype=np.float32)
         self.arm_share = np.zeros(d.shape, dtype=np.float32)
+        self.first_shares = np.zeros(d.shape + (5,), dtype=np.float32)
+        self.context_mask = np.zeros(d.shape, dtype=bool)
         pieces, n = ndi.label(limbs, structure=_CROSS)
         area = np.bincount(pieces.ravel(), weights=pitch2.ravel(), minlength=n + 1)
         asked = limbs & (area >= 0.5 * p.min_hand_area_mm2)[pieces]
@@ -318,19 +336,46 @@ class _Coarse:
         win = (slice(max(rows.min() - 1, 0), min(rows.max() + 2, h)),
                slice(max(cols.min() - 1, 0), min(cols.max() + 2, w)))  # fmt: skip
         asked, limbs_w = asked[win], limbs[win]
+        read = asked.copy()  # the limbs read (the checkerboard's pixels and the others)
         if p.classify_checkerboard:
             grid = np.add.outer(np.arange(win[0].start, win[0].stop), np.arange(win[1].start,
                                 win[1].stop)) % 2 == 0  # fmt: skip
             asked &= grid
         rows, cols = np.nonzero(asked)
-        shares = np.zeros(asked.shape + (5,), dtype=np.float32)
-        forest = pixel_forest()
-        shares[rows, cols] = forest.predict(
-            d, rows + win[0].start, cols + win[1].start, intr.fx / s, intr.fy / s
-        )
+        raw = np.zeros(asked.shape + (5,), dtype=np.float32)
+        fx, fy = intr.fx / s, intr.fy / s
+        first = pixel_forest().predict(d, rows + win[0].start, cols + win[1].start, fx, fy)
+        raw[rows, cols] = first
         weight = ndi.uniform_filter(asked.astype(np.float32), size=3, mode="constant")
-        shares = ndi.uniform_filter(shares, size=(3, 3, 1), mode="constant")
-        shares /= np.maximum(weight, 1e-6)[..., None]
+        weight = np.maximum(weight, 1e-6)[..., None]
+        shares = ndi.uniform_filter(raw, size=(3, 3, 1), mode="constant") / weight
+        # the second stage: where the first sees some hand, a forest that also reads the first
+        # one's shares around the pixel (a held bottle is hand-like in depth, but the fingers
+        # lie around it, and the arm on one side only)
+        self.first_shares[win] = shares
+        self.context_mask[win] = read & (shares[..., HAND] >= p.context_min_hand_share)
+        if p.context:
+            # (it was trained on all of context_mask; it reads the pixels the first stage is
+            # not sure of, which is where it is needed, and half the time)
+            second = self.context_mask[win][rows, cols]
+            second &= shares[rows, cols, HAND] < p.context_max_hand_share
+            if p.context_sparse:  # every other row of the checkerboard
+                second &= (rows + win[0].start) % 2 == 0
+            r2, c2 = rows[second], cols[second]
+            if len(r2):
+                raw[r2, c2] = context_forest().predict(
+                    d, r2 + win[0].start, c2 + win[1].start, fx, fy, self.first_shares
+                )
+                # smoothed again only around them
+                box = (slice(max(r2.min() - 1, 0), r2.max() + 2),
+                       slice(max(c2.min() - 1, 0), c2.max() + 2))  # fmt: skip
+                grown = (slice(max(box[0].start - 1, 0), box[0].stop + 1),
+                         slice(max(box[1].start - 1, 0), box[1].stop + 1))  # fmt: skip
+                again = ndi.uniform_filter(raw[grown], size=(3, 3, 1), mode="constant")
+                g0, g1 = grown[0].start, grown[1].start
+                inner = (slice(box[0].start - g0, box[0].stop - g0),
+                         slice(box[1].start - g1, box[1].stop - g1))  # fmt: skip
+                shares[box] = again[inner] / weight[box]
         cls = np.where(limbs_w, shares.argmax(axis=-1), 0).astype(np.uint8)
         # objects and bodies leave the limbs in pieces of some size that the forest is sure
         # of (a few pixels of one inside a palm are noise; a real palm, flat as a box, can
@@ -393,6 +438,15 @@ class _Coarse:
         top = np.repeat(np.repeat(top, 2, axis=0), 2, axis=1)[:h, :w]
         bottom = np.repeat(np.repeat(bottom, 2, axis=0), 2, axis=1)[:h, :w]
         return (lab > 0) & ((top == lab) | (bottom == lab))
+
+    @cached_property
+    def other_pieces(self) -> np.ndarray:
+        """The objects and bodies the forest took out of the limbs, labelled piece by piece."""
+        return ndi.label(self.other, structure=_SQUARE)[0]
+
+    @cached_property
+    def other_slices(self) -> list:
+        return ndi.find_objects(self.other_pieces)
 
     def _values(self, limb: int) -> np.ndarray:
         sv, su = self.limb_slices[limb - 1]
@@ -520,6 +574,9 @@ def _find_hand(
         # there when the width profile's is elsewhere (a thumb's gap taken for the wrist)
         turn = _label_turn(coarse, vv[near], uu[near], along[near], p)
         overrule = p.labels_overrule_mm if widens else p.labels_overrule_weak_mm
+        if turn is not None and turn < cut_at:
+            overrule = p.labels_overrule_elbow_mm
+        info.update(profile_cut_mm=round(float(cut_at)), label_turn_mm=turn and round(turn))
         if turn is not None and abs(turn - cut_at) > overrule:
             cut_at, how = turn, f"labels (arm to hand; the profile said {how})"
         info.update(axis_elongation=round(elong, 2), palm_width_mm=round(palm_w, 1))
@@ -532,7 +589,14 @@ def _find_hand(
         axis = axis / n if n > 1e-6 else np.array([0.0, -1.0, 0.0])
         along = _dot(rel, axis)
         cut_at, how = -np.inf, "none (no forearm in view)"
+        # a stub of forearm that leaves the image: cut where the forest sees it turn to hand
+        turn = _label_turn(coarse, vv[near], uu[near], along[near], p)
+        info.update(label_turn_mm=turn and round(turn))
+        if turn is not None:
+            cut_at, how = turn, "labels (arm to hand; no forearm in view)"
     keep = near & (along >= cut_at)
+    if how.startswith(("fallback", "none")):  # no wrist seen: the forest's arm may say where
+        keep = _without_sure_arm(coarse, vv, uu, along, keep, p)
     hand_area, contact, depth, hand, score = _measure(coarse, vv[keep], uu[keep], pts[keep], how, p)
     info.update(
         cut=how,
@@ -551,6 +615,29 @@ def _find_hand(
         return found, {**info, "rejected": "the forest sees too little hand in it"}
     info["score"] = score
     return found, info
+
+
+def _without_sure_arm(coarse: _Coarse, vv, uu, along: np.ndarray, keep: np.ndarray, p):
+    """``keep`` less the pixels of its elbow half the forest is sure are arm (a forearm seen
+    end-on, foreshortened, whose width profile shows no wrist), and what that cuts off from
+    the tip; unchanged if less than a hand's area would be left."""
+    if not keep.any():
+        return keep
+    lead = coarse.arm_share[vv, uu] - coarse.hand_share[vv, uu]
+    arm = keep & (along < 0.5 * along[keep].min()) & (lead > p.sure_arm_lead)
+    if not arm.any():
+        return keep
+    rest = keep & ~arm
+    v_lo, u_lo = vv.min(), uu.min()
+    img = np.zeros((vv.max() - v_lo + 1, uu.max() - u_lo + 1), dtype=bool)
+    img[vv[rest] - v_lo, uu[rest] - u_lo] = True
+    pieces, _ = ndi.label(img, structure=_SQUARE)
+    piece = pieces[vv - v_lo, uu - u_lo]
+    tip_side = np.unique(piece[rest & (along >= 0.5 * along[keep].min())])
+    rest &= np.isin(piece, tip_side[tip_side > 0])
+    # what is left must still be a hand (an arm's stub is no hand, whatever is trimmed off)
+    pitch = coarse.mm_per_px[vv[rest], uu[rest]].astype(float)
+    return rest if (pitch**2).sum() >= p.min_hand_area_mm2 else keep
 
 
 def _filled(coarse: _Coarse, found, intr: Intrinsics, p):
@@ -626,9 +713,30 @@ def _with_small_pieces(
     v1, u1 = int(vv.max()) + m + 1, int(uu.max()) + m + 1
     hand = np.zeros(coarse.limbs[v0:v1, u0:u1].shape, dtype=bool)
     hand[vv - v0, uu - u0] = True
-    around = ndi.binary_dilation(hand, _SQUARE_5) & ~hand
+    near = ndi.binary_dilation(hand, _SQUARE_5)
+    beyond = np.zeros(0, dtype=int)
+    other = coarse.other[v0:v1, u0:u1]
+    if (near & other).any():
+        # a held object the forest took out of the limbs: the fingers on its far side are
+        # beside it, not beside the palm; pieces of a finger's size touching it join too
+        held = np.unique(coarse.other_pieces[v0:v1, u0:u1][near & other])
+        held = held[held > 0]
+        boxes = [coarse.other_slices[k - 1] for k in held]
+        h, w = coarse.limbs.shape
+        b = (slice(max(min([v0] + [r.start for r, _ in boxes]) - m, 0),
+                   min(max([v1] + [r.stop for r, _ in boxes]) + m, h)),
+             slice(max(min([u0] + [c.start for _, c in boxes]) - m, 0),
+                   min(max([u1] + [c.stop for _, c in boxes]) + m, w)))  # fmt: skip
+        hand_b = np.zeros(coarse.limbs[b].shape, dtype=bool)
+        hand_b[vv - b[0].start, uu - b[1].start] = True
+        by_object = ndi.binary_dilation(np.isin(coarse.other_pieces[b], held), _SQUARE_5)
+        limbs_b = coarse.limbs[b]
+        beyond = np.unique(limbs_b[by_object & ~ndi.binary_dilation(hand_b, _SQUARE_5)])
+        beyond = beyond[beyond > 0]
+        beyond = beyond[coarse.limb_area[beyond] < p.min_hand_area_mm2]
+    around = near & ~hand
     limbs = coarse.limbs[v0:v1, u0:u1]
-    touching = np.unique(limbs[around & (limbs > 0)])
+    touching = np.union1d(np.unique(limbs[around & (limbs > 0)]), beyond)
     small = touching[coarse.limb_area[touching] < p.max_hand_area_mm2]
     if len(small) == 0:
         return found
@@ -656,6 +764,8 @@ def _with_small_pieces(
         ((opts[:, 2] <= z_far) | (finger_sized & (opts[:, 2] <= z_far + p.piece_behind_mm)))
         & (_dot(rel, axis) >= cut_at)
         & (np.linalg.norm(rel, axis=1) <= p.max_reach * p.hand_length_mm)
+        # nor what the forest is sure is arm (a forearm split from the hand by a depth jump)
+        & (coarse.arm_share[ov, ou] - coarse.hand_share[ov, ou] <= p.sure_arm_lead)
     )
     if not ok.any():
         return found

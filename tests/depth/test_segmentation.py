@@ -5,6 +5,7 @@ import pytest
 
 from handviz.depth.camera import KINECT_V1, Intrinsics, backproject, pixels_to_world
 from handviz.depth.frames import DepthFrame
+from handviz.depth.labels import ARM, OBJECT
 from handviz.depth.recordings import open_recording
 from handviz.depth.segmentation import SegmentationError, SegmentationParams, segment_hand
 from handviz.depth.synthetic import (
@@ -375,3 +376,45 @@ def test_a_wrist_where_the_arm_only_gets_thinner_gives_way_to_the_forests_turn()
     hit = (seg.mask & hand).sum()
     assert hit >= 0.9 * hand.sum()
     assert hit >= 0.95 * seg.mask.sum()
+
+
+def _scene_scores(seed: int, k: int, kind: str):
+    from handviz.depth.scenes import random_scene
+
+    scene = random_scene(np.random.default_rng([seed, k]))
+    assert scene.kind == kind
+    seg = segment_hand(scene.frame())
+    hand = scene.target & (scene.depth > 0)
+    hit = (seg.mask & hand).sum()
+    return scene, seg, hit / hand.sum(), hit / seg.mask.sum()
+
+
+def test_a_held_ball_is_left_out_of_the_hand():
+    # Scene 3 of the development seed 13: a hand holding a ball in front of it. The first
+    # stage of the forest calls much of the ball hand (a third of the segment was ball, 7,455
+    # pixels); the second stage, which also reads the first one's classes around each pixel,
+    # calls it an object, and the fingers beyond it join the hand through it.
+    scene, seg, recall, precision = _scene_scores(13, 3, "held_object")
+    held = (scene.labels == OBJECT) & (scene.depth > 0)
+    assert held.sum() > 0.5 * scene.target.sum()
+    assert (seg.mask & held).sum() < 0.1 * held.sum()
+    assert recall >= 0.9 and precision >= 0.9
+
+
+def test_an_arm_reaching_towards_the_camera_keeps_its_forearm_out():
+    # Scene 52 of the development seed 13: fingers towards the camera, the forearm behind the
+    # hand, foreshortened. The segment kept 25 % of forearm; now none of it.
+    scene, seg, recall, precision = _scene_scores(13, 52, "reach")
+    assert (seg.mask & (scene.labels == ARM)).sum() < 0.02 * seg.mask.sum()
+    assert recall >= 0.9 and precision >= 0.9
+
+
+def test_a_palm_seen_edge_on_is_cut_where_the_forest_sees_the_arm_begin():
+    # Scene 16 of the development seed 13: a hand seen from the side, its palm edge-on, no
+    # wider than the forearm for its first 40 mm: the width profile put the wrist there (30 %
+    # of the hand left out). The forest's arm-to-hand turn lies 40 mm nearer the elbow, where
+    # the hand begins; a turn on the elbow side overrules from labels_overrule_elbow_mm.
+    scene, seg, recall, precision = _scene_scores(13, 16, "side")
+    assert seg.info["cut"].startswith("labels")
+    assert seg.info["label_turn_mm"] < seg.info["profile_cut_mm"]
+    assert recall >= 0.9 and precision >= 0.9
