@@ -49,40 +49,6 @@ def _feature(depth, row, col, z, sx, sy, off):
     return min(max(a - b, -CLIP_MM), CLIP_MM)
 
 
-@numba.njit(cache=True, nogil=True)
-def feature_loop(depth, rows, cols, fx, fy, offsets, out):
-    """Every feature (F) of every pixel asked (N): out (N, F). For training."""
-    for i in range(rows.shape[0]):
-        r, c = rows[i], cols[i]
-        z = depth[r, c]
-        sx, sy = fx / z, fy / z
-        for f in range(offsets.shape[0]):
-            out[i, f] = _feature(depth, r, c, z, sx, sy, offsets[f])
-
-
-@numba.njit(cache=True, nogil=True)
-def forest_loop(depth, rows, cols, fx, fy, offsets, feature, threshold, left, right, value,
-                roots, out):  # fmt: skip
-    """Class shares (N, C) of the pixels asked, averaged over the trees."""
-    n_trees = roots.shape[0]
-    n_classes = value.shape[1]
-    for i in range(rows.shape[0]):
-        r, c = rows[i], cols[i]
-        z = depth[r, c]
-        sx, sy = fx / z, fy / z
-        for k in range(n_classes):
-            out[i, k] = 0.0
-        for t in range(n_trees):
-            node = roots[t]
-            while feature[node] >= 0:
-                v = _feature(depth, r, c, z, sx, sy, offsets[feature[node]])
-                node = left[node] if v <= threshold[node] else right[node]
-            for k in range(n_classes):
-                out[i, k] += value[node, k]
-        for k in range(n_classes):
-            out[i, k] /= n_trees
-
-
 @numba.njit(cache=True, inline="always")
 def _context_feature(depth, shares, row, col, z, sx, sy, off, channel):
     """A depth comparison (channel < 0), or the first stage's share of class ``channel`` at
@@ -97,9 +63,9 @@ def _context_feature(depth, shares, row, col, z, sx, sy, off, channel):
 
 
 @numba.njit(cache=True, nogil=True)
-def context_feature_loop(depth, shares, rows, cols, fx, fy, offsets, channels, out):
-    """Every feature (F) of every pixel asked (N), depth comparisons and first-stage shares:
-    out (N, F). For training the second stage."""
+def feature_loop(depth, shares, rows, cols, fx, fy, offsets, channels, out):
+    """Every feature (F) of every pixel asked (N), depth comparisons and (a second stage's)
+    first-stage shares: out (N, F). For training."""
     for i in range(rows.shape[0]):
         r, c = rows[i], cols[i]
         z = depth[r, c]
@@ -109,10 +75,10 @@ def context_feature_loop(depth, shares, rows, cols, fx, fy, offsets, channels, o
 
 
 @numba.njit(cache=True, nogil=True)
-def context_forest_loop(depth, shares, rows, cols, fx, fy, offsets, channels, feature, threshold,
-                        left, right, value, roots, out):  # fmt: skip
-    """Class shares (N, C) of the pixels asked by a second-stage forest, averaged over the
-    trees."""
+def forest_loop(depth, shares, rows, cols, fx, fy, offsets, channels, feature, threshold, left,
+                right, value, roots, out):  # fmt: skip
+    """Class shares (N, C) of the pixels asked, averaged over the trees; one loop for both
+    stages (a first stage's channels are all -1: depth comparisons, ``shares`` unread)."""
     n_trees = roots.shape[0]
     n_classes = value.shape[1]
     for i in range(rows.shape[0]):
@@ -131,6 +97,16 @@ def context_forest_loop(depth, shares, rows, cols, fx, fy, offsets, channels, fe
                 out[i, k] += value[node, k]
         for k in range(n_classes):
             out[i, k] /= n_trees
+
+
+#: what a first stage's loop is given for the shares it never reads
+_NO_SHARES = np.zeros((1, 1, 1), dtype=np.float32)
+
+
+@lru_cache(maxsize=4)
+def _depth_only(n_features: int) -> np.ndarray:
+    """A first stage's channels: every feature a depth comparison."""
+    return np.full(n_features, -1, dtype=np.int32)
 
 
 @dataclass(frozen=True)
@@ -169,20 +145,18 @@ class PixelForest:
         cols = np.ascontiguousarray(cols, dtype=np.int64)
         out = np.empty((len(rows), len(self.classes)), dtype=np.float32)
         if self.channels is None:
-            forest_loop(depth, rows, cols, float(fx), float(fy), self.offsets, self.feature,
-                        self.threshold, self.left, self.right, self.value, self.roots,
-                        out)  # fmt: skip
-            return out
-        if shares is None or shares.shape != depth.shape + (len(self.classes),):
+            shares, channels = _NO_SHARES, _depth_only(len(self.offsets))
+        elif shares is None or shares.shape != depth.shape + (len(self.classes),):
             raise ValueError(
                 f"a second-stage forest needs the first stage's shares, shape "
                 f"{depth.shape + (len(self.classes),)}, got "
                 f"{None if shares is None else shares.shape}"
             )
-        shares = np.ascontiguousarray(shares, dtype=np.float32)
-        context_forest_loop(depth, shares, rows, cols, float(fx), float(fy), self.offsets,
-                            self.channels, self.feature, self.threshold, self.left, self.right,
-                            self.value, self.roots, out)  # fmt: skip
+        else:
+            shares, channels = np.ascontiguousarray(shares, dtype=np.float32), self.channels
+        forest_loop(depth, shares, rows, cols, float(fx), float(fy), self.offsets, channels,
+                    self.feature, self.threshold, self.left, self.right, self.value, self.roots,
+                    out)  # fmt: skip
         return out
 
     def save(self, path: str | Path) -> Path:
@@ -258,11 +232,9 @@ def features(
     depth: np.ndarray, rows: np.ndarray, cols: np.ndarray, fx: float, fy: float, offsets
 ) -> np.ndarray:
     """Every feature of the pixels asked (N, F), for training."""
-    depth = np.ascontiguousarray(depth, dtype=np.float32)
-    out = np.empty((len(rows), len(offsets)), dtype=np.float32)
-    feature_loop(depth, np.asarray(rows, np.int64), np.asarray(cols, np.int64), float(fx),
-                 float(fy), np.ascontiguousarray(offsets, np.float32), out)  # fmt: skip
-    return out
+    return context_features(
+        depth, _NO_SHARES, rows, cols, fx, fy, offsets, _depth_only(len(offsets))
+    )
 
 
 def context_features(
@@ -275,11 +247,12 @@ def context_features(
     offsets,
     channels,
 ) -> np.ndarray:
-    """Every second-stage feature of the pixels asked (N, F), for training."""
+    """Every feature of the pixels asked (N, F) of a second stage (``channels``: see
+    :attr:`PixelForest.channels`), for training."""
     depth = np.ascontiguousarray(depth, dtype=np.float32)
     out = np.empty((len(rows), len(offsets)), dtype=np.float32)
-    context_feature_loop(depth, np.ascontiguousarray(shares, np.float32),
-                         np.asarray(rows, np.int64), np.asarray(cols, np.int64), float(fx),
-                         float(fy), np.ascontiguousarray(offsets, np.float32),
-                         np.ascontiguousarray(channels, np.int32), out)  # fmt: skip
+    feature_loop(depth, np.ascontiguousarray(shares, np.float32), np.asarray(rows, np.int64),
+                 np.asarray(cols, np.int64), float(fx), float(fy),
+                 np.ascontiguousarray(offsets, np.float32),
+                 np.ascontiguousarray(channels, np.int32), out)  # fmt: skip
     return out
