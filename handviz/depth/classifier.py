@@ -206,26 +206,26 @@ def coarse_grid(depth: np.ndarray, intrinsics, *more: np.ndarray, stride: int | 
     return (grid, *(m[::s, ::s] for m in more), intrinsics.subsampled(s))
 
 
+def _shipped(path: Path, what: str, make: str) -> PixelForest:
+    if not path.is_file():
+        raise FileNotFoundError(f"the {what} {path} is missing; make it with: {make}")
+    return PixelForest.load(path)
+
+
 @lru_cache(maxsize=1)
 def pixel_forest() -> PixelForest:
     """The forest that ships with the package (loaded once)."""
-    if not FOREST_FILE.is_file():
-        raise FileNotFoundError(
-            f"the pixel classifier {FOREST_FILE} is missing; "
-            "make it with: python scripts/train_pixel_forest.py"
-        )
-    return PixelForest.load(FOREST_FILE)
+    return _shipped(FOREST_FILE, "pixel classifier", "python scripts/train_pixel_forest.py")
 
 
 @lru_cache(maxsize=1)
 def context_forest() -> PixelForest:
     """The second stage that ships with the package (loaded once)."""
-    if not CONTEXT_FOREST_FILE.is_file():
-        raise FileNotFoundError(
-            f"the second-stage pixel classifier {CONTEXT_FOREST_FILE} is missing; "
-            "make it with: python scripts/train_pixel_forest.py --stage context"
-        )
-    return PixelForest.load(CONTEXT_FOREST_FILE)
+    return _shipped(
+        CONTEXT_FOREST_FILE,
+        "second-stage pixel classifier",
+        "python scripts/train_pixel_forest.py --stage context",
+    )
 
 
 def features(
