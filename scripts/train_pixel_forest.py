@@ -3,6 +3,7 @@
     python scripts/train_pixel_forest.py              # the shipped forest (seeded: the same again)
     python scripts/train_pixel_forest.py --scenes 300 --out /tmp/forest.npz   # a quick one
     python scripts/train_pixel_forest.py --stage context   # the second stage (after the first)
+    python scripts/train_pixel_forest.py --stage fine      # the fine stage (after both)
 
 It renders random scenes (handviz.depth.scenes, seeded), samples labelled pixels of each class
 from each, computes every candidate depth-comparison feature (handviz.depth.classifier), fits a
@@ -10,7 +11,10 @@ scikit-learn random forest, and writes its trees in the flat form the compiled i
 with a card saying how it was made and how it scored on scenes it did not see. The second stage
 (``--stage context``, handviz/depth/data/pixel_forest_context.npz) is trained on the pixels
 segmentation asks it about, the limb pixels the first stage calls somewhat hand, with the
-first stage's class shares as segmentation computes them (so train the first stage first). Needs
+first stage's class shares as segmentation computes them (so train the first stage first). The
+fine stage (``--stage fine``, handviz/depth/data/pixel_forest_fine.npz) is trained on the
+full-resolution pixels in and around the hand that segmentation finds with the other two
+(handviz.depth.fine): this hand or not. Needs
 scikit-learn (pip install scikit-learn); the installed package does not.
 """
 
@@ -36,10 +40,16 @@ from handviz.depth.classifier import (  # noqa: E402
     context_features,
     features,
 )
+from handviz.depth.fine import FINE_CHANNELS, FINE_FOREST_FILE, fine_shares, fine_window  # noqa: E402
 from handviz.depth.labels import ARM, BACKGROUND, BODY, HAND, OBJECT  # noqa: E402
 from handviz.depth.labels import LABEL_CLASSES as LABEL_NAMES  # noqa: E402
 from handviz.depth.scenes import SCENE_KINDS, random_scene  # noqa: E402
-from handviz.depth.segmentation import SegmentationParams, _Coarse  # noqa: E402
+from handviz.depth.segmentation import (  # noqa: E402
+    SegmentationError,
+    SegmentationParams,
+    _Coarse,
+    segment_hand,
+)
 from handviz.depth.synthetic import KinectNoise, SceneRenderer  # noqa: E402
 from handviz.model import HandModel  # noqa: E402
 from handviz.model.parameters import LOWER, UPPER  # noqa: E402
@@ -140,6 +150,66 @@ def sample_context(scene, rng: np.random.Generator, offs: np.ndarray, channels: 
     return x, np.concatenate(ys)
 
 
+#: the fine stage's features: this many depth comparisons, and probes of its channels (the coarse
+#: hand's mask and the coarse shares, handviz.depth.fine.FINE_CHANNELS) at offsets (lengths
+#: log-uniform 3 to 200 mm, any direction; and each channel at the pixel)
+FINE_DEPTH, FINE_SHARES = 150, 300
+#: pixels sampled from each scene's fine window: of the hand; of what is not: a held object,
+#: an arm, the rest
+FINE_PER_GROUP = (400, 300, 200, 200)
+
+
+def fine_offsets(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The fine stage's probes (F, 4) in mm and their channels (F,): -1 a depth comparison, c
+    channel c of handviz.depth.fine.FINE_CHANNELS at offset a."""
+    n = len(FINE_CHANNELS)
+    length = np.exp(rng.uniform(np.log(3.0), np.log(200.0), FINE_SHARES))
+    angle = rng.uniform(0.0, 2 * np.pi, FINE_SHARES)
+    probe = np.zeros((FINE_SHARES + n, 4), dtype=np.float32)
+    probe[n:, 0] = length * np.cos(angle)
+    probe[n:, 1] = length * np.sin(angle)
+    channels = np.r_[np.full(FINE_DEPTH, -1), np.arange(n), rng.integers(0, n, FINE_SHARES)]
+    return np.concatenate([offsets(FINE_DEPTH, rng), probe]), channels.astype(np.int32)
+
+
+def sample_fine(scene, rng: np.random.Generator, offs: np.ndarray, channels: np.ndarray):
+    """Labelled pixels of the fine stage in one scene: the pixels around the hand segmentation
+    finds without it (1 this hand, 0 anything else), with its channels as segmentation computes
+    them. A scene whose hand found is not its hand (an object, the other hand) gives none."""
+    none = np.empty((0, len(offs)), dtype=np.float32), np.empty(0, dtype=int)
+    p = SegmentationParams(fine=False)
+    try:
+        hand = segment_hand(scene.frame(), p)
+    except SegmentationError:
+        return none
+    target = scene.target & (scene.depth > 0)
+    if (hand.mask & target).sum() < 0.3 * target.sum():
+        return none
+    intr = scene.intrinsics
+    coarse = _Coarse(scene.depth, intr, p)
+    u0, v0 = hand.bbox[:2]
+    win, depth, mask, region = fine_window(scene.depth, hand.crop_depth > 0, (v0, u0), intr.fx,
+                                           p.fine_ring_mm, p.fine_gate_mm)  # fmt: skip
+    shares = fine_shares(coarse, win, mask)
+    target, labels = target[win], scene.labels[win]
+    groups = (
+        region & target,
+        region & ~target & (labels == OBJECT),
+        region & ~target & (labels == ARM),
+        region & ~target & (labels != OBJECT) & (labels != ARM),
+    )
+    rows, cols, ys = [], [], []
+    for g, (where, count) in enumerate(zip(groups, FINE_PER_GROUP, strict=True)):
+        r, c = np.nonzero(where)
+        pick = rng.choice(len(r), min(count, len(r)), replace=False)
+        rows.append(r[pick])
+        cols.append(c[pick])
+        ys.append(np.full(len(pick), int(g == 0)))
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    x = context_features(depth, shares, rows, cols, intr.fx, intr.fy, offs, channels)
+    return x, np.concatenate(ys)
+
+
 #: the kinds of view trained on, weighted towards the hard ones (a hand holding something)
 TRAIN_KINDS = {**SCENE_KINDS, "held_object": 0.3, "egocentric": 0.25, "side": 0.2}
 #: the second stage also sees this share of frames of the synthetic Kinect renderer (``handviz
@@ -203,36 +273,47 @@ def flatten(estimators, n_classes: int) -> dict[str, np.ndarray]:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    # defaults per stage: (first, context), what the shipped forests were made with
-    p.add_argument("--scenes", type=int, help="training scenes (1600; context 1500)")
-    p.add_argument("--test-scenes", type=int, help="held-out scenes (200; context 150)")
+    # defaults per stage: (first, context, fine), what the shipped forests were made with
+    p.add_argument("--scenes", type=int, help="training scenes (1600; context, fine 1500)")
+    p.add_argument("--test-scenes", type=int, help="held-out scenes (200; context, fine 150)")
     p.add_argument("--features", type=int, default=400, help="candidate features (400)")
-    p.add_argument("--trees", type=int, help="trees (4; context 2)")
+    p.add_argument("--trees", type=int, help="trees (4; context 2; fine 4)")
     p.add_argument("--depth", type=int, default=18, help="the trees' largest depth (18)")
     p.add_argument("--min-leaf", type=int, default=10)
     p.add_argument(
-        "--max-features", type=float, help="share of features tried a split (0.05; context 0.1)"
+        "--max-features",
+        type=float,
+        help="share of features tried a split (0.05; context 0.1; fine 0.05)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the features and the forest")
     p.add_argument("--out", type=Path, default=None, help="where to write it (the package's)")
-    p.add_argument("--stage", choices=("first", "context"), default="first")
+    p.add_argument("--stage", choices=("first", "context", "fine"), default="first")
     args = p.parse_args()
     first = args.stage == "first"
-    for name, defaults in (("scenes", (1600, 1500)), ("test_scenes", (200, 150)),
-                           ("max_features", (0.05, 0.1)), ("trees", (4, 2))):  # fmt: skip
+    stage = ("first", "context", "fine").index(args.stage)
+    for name, defaults in (("scenes", (1600, 1500, 1500)), ("test_scenes", (200, 150, 150)),
+                           ("max_features", (0.05, 0.1, 0.05)), ("trees", (4, 2, 4))):  # fmt: skip
         if getattr(args, name) is None:
-            setattr(args, name, defaults[0] if first else defaults[1])
+            setattr(args, name, defaults[stage])
     from sklearn.ensemble import RandomForestClassifier
     from sklearn.metrics import confusion_matrix
 
     rng = np.random.default_rng(args.seed)
-    channels, model_share = None, 0.0
+    channels, model_share, classes = None, 0.0, LABEL_NAMES
     if first:
         offs = offsets(args.features, rng)
         out_file = args.out or FOREST_FILE
 
         def pick_pixels(scene, rng):
             return sample(scene, rng, offs)
+
+    elif args.stage == "fine":
+        offs, channels = fine_offsets(rng)
+        out_file = args.out or FINE_FOREST_FILE
+        classes = ("other", "hand")
+
+        def pick_pixels(scene, rng):
+            return sample_fine(scene, rng, offs, channels)
 
     else:
         offs, channels = context_offsets(rng)
@@ -258,11 +339,13 @@ def main() -> int:
     print(f"fitted in {time.perf_counter() - t0:.0f} s")
     del x
     xt, yt = dataset(args.test_scenes, TEST_SEED, rng, pick_pixels, model_share)
-    cm = confusion_matrix(yt, forest.predict(xt), labels=range(len(LABEL_NAMES)))
+    cm = confusion_matrix(yt, forest.predict(xt), labels=range(len(classes)))
     recall = np.diag(cm) / np.maximum(cm.sum(axis=1), 1)
     nodes = sum(e.tree_.node_count for e in forest.estimators_)
     card = (
-        ("second stage (auto-context): " if channels is not None else "")
+        {"context": "second stage (auto-context): ", "fine": "fine stage (this hand or not): "}.get(
+            args.stage, ""
+        )
         + f"random forest, {args.trees} trees of depth <= {args.depth} ({nodes} nodes), "
         f"{len(offs)} candidate features, min leaf {args.min_leaf}, seed {args.seed}; "
         f"trained on {len(y):,} pixels of {args.scenes} random scenes (seed {TRAIN_SEED}"
@@ -270,12 +353,12 @@ def main() -> int:
         + "); "
         "per-class recall on the pixels of "
         f"{args.test_scenes} unseen scenes (seed {TEST_SEED}): "
-        + ", ".join(f"{n} {r:.3f}" for n, r in zip(LABEL_NAMES, recall, strict=True))
+        + ", ".join(f"{n} {r:.3f}" for n, r in zip(classes, recall, strict=True))
     )
     print(card)
     print(cm)
-    trees = flatten(forest.estimators_, len(LABEL_NAMES))
-    out = PixelForest(offsets=offs, classes=LABEL_NAMES, card=card, channels=channels, **trees)
+    trees = flatten(forest.estimators_, len(classes))
+    out = PixelForest(offsets=offs, classes=classes, card=card, channels=channels, **trees)
     path = out.save(out_file)
     print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
     return 0

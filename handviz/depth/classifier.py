@@ -206,7 +206,8 @@ def coarse_grid(depth: np.ndarray, intrinsics, *more: np.ndarray, stride: int | 
     return (grid, *(m[::s, ::s] for m in more), intrinsics.subsampled(s))
 
 
-def _shipped(path: Path, what: str, make: str) -> PixelForest:
+def shipped_forest(path: Path, what: str, make: str) -> PixelForest:
+    """A forest that ships with the package, or an error naming the file and how to make it."""
     if not path.is_file():
         raise FileNotFoundError(f"the {what} {path} is missing; make it with: {make}")
     return PixelForest.load(path)
@@ -215,13 +216,13 @@ def _shipped(path: Path, what: str, make: str) -> PixelForest:
 @lru_cache(maxsize=1)
 def pixel_forest() -> PixelForest:
     """The forest that ships with the package (loaded once)."""
-    return _shipped(FOREST_FILE, "pixel classifier", "python scripts/train_pixel_forest.py")
+    return shipped_forest(FOREST_FILE, "pixel classifier", "python scripts/train_pixel_forest.py")
 
 
 @lru_cache(maxsize=1)
 def context_forest() -> PixelForest:
     """The second stage that ships with the package (loaded once)."""
-    return _shipped(
+    return shipped_forest(
         CONTEXT_FOREST_FILE,
         "second-stage pixel classifier",
         "python scripts/train_pixel_forest.py --stage context",

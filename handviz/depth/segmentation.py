@@ -45,8 +45,9 @@ from functools import cached_property
 import numpy as np
 from scipy import ndimage as ndi
 
-from handviz.depth.camera import Intrinsics, camera_to_world
+from handviz.depth.camera import Intrinsics, camera_to_world, pixels_to_world
 from handviz.depth.classifier import coarse_stride, context_forest, pixel_forest
+from handviz.depth.fine import fine_mask
 from handviz.depth.frames import DepthFrame
 from handviz.depth.labels import ARM, BODY, HAND, OBJECT
 
@@ -176,6 +177,21 @@ class SegmentationParams:
     #: a full-resolution pixel belongs to the hand if its depth is within this margin of the
     #: coarse hand pixels around it
     depth_margin_mm: float = 30.0
+    #: the fine stage (:mod:`handviz.depth.fine`): a forest checks the hand's full-resolution
+    #: pixels and those of a ring this wide around it (no farther in depth from the hand than
+    #: fine_gate_mm: the wrist's last cm the coarse cut left out), reading at most fine_budget
+    #: of them. A ring pixel joins if its hand share is at least fine_add_share. A hand pixel
+    #: leaves only when the coarse forests saw an object touching the hand (a held bottle they
+    #: split between hand and object), and its hand share is below fine_keep_share: on real
+    #: palms, flat as a box, the fine forest alone is not to be trusted. If less than
+    #: fine_min_kept of the hand's pixels are kept, the coarse hand stands
+    fine: bool = True
+    fine_ring_mm: float = 35.0
+    fine_gate_mm: float = 40.0
+    fine_budget: int = 500
+    fine_keep_share: float = 0.3
+    fine_add_share: float = 0.5
+    fine_min_kept: float = 0.3
 
     def __post_init__(self) -> None:
         if self.coarse_stride is not None and self.coarse_stride < 1:
@@ -917,9 +933,12 @@ def segment_hands(
     for _, found, info in ranked:
         found = _filled(coarse, _with_small_pieces(coarse, found, intr, p, cut_parts), intr, p)
         try:
-            hands.append(_refine(frame, coarse, found, p, {**info, "candidates": tried}))
+            hand = _refine(frame, coarse, found, p, {**info, "candidates": tried})
         except SegmentationError:
             continue
+        if p.fine:
+            hand = _checked(frame, coarse, hand, _holds_something(coarse, found), p)
+        hands.append(hand)
     if not hands:
         raise SegmentationError(_nothing_seen(frame, coarse, tried, p, near))
     return hands
@@ -978,6 +997,47 @@ def _nothing_seen(frame, coarse: _Coarse, tried: list, p, near) -> str:
         f"{p.max_depth_mm:g} mm, {seen}; {len(coarse.candidates(p))} limb(s) of a hand's size"
         + (f", rejected: {'; '.join(reasons)}" if reasons else "")
     )
+
+
+def _holds_something(coarse: _Coarse, found) -> bool:
+    """Whether the forests saw an object (or a body) touching the coarse hand: a held bottle
+    whose cells they split between hand and object."""
+    vv, uu = found[:2]
+    h, w = coarse.d.shape
+    win = (slice(max(int(vv.min()) - 2, 0), min(int(vv.max()) + 3, h)),
+           slice(max(int(uu.min()) - 2, 0), min(int(uu.max()) + 3, w)))  # fmt: skip
+    hand = np.zeros(coarse.d[win].shape, dtype=bool)
+    hand[vv - win[0].start, uu - win[1].start] = True
+    return bool((ndi.binary_dilation(hand, _SQUARE_5) & coarse.other[win]).any())
+
+
+def _checked(frame: DepthFrame, coarse: _Coarse, hand: HandSegment, held: bool, p) -> HandSegment:
+    """The hand after the fine stage (:mod:`handviz.depth.fine`), or as it was when the fine
+    forest keeps too little of it (it is not the forest's to reject a hand). Its pixels leave
+    only if the hand ``held`` something (see ``fine_keep_share``)."""
+    intr = frame.intrinsics
+    u0, v0 = hand.bbox[:2]
+    win, keep, _ = fine_mask(frame.depth, intr.fx, intr.fy, hand.crop_depth > 0, (v0, u0),
+                             coarse, p.fine_ring_mm, p.fine_gate_mm, p.fine_budget,
+                             p.fine_keep_share if held else 0.0, p.fine_add_share)  # fmt: skip
+    rows, cols = np.nonzero(keep)  # row-major, like the image
+    if len(rows) < p.fine_min_kept * hand.n_points:
+        hand.info["fine"] = f"the coarse hand ({len(rows)} of its {hand.n_points} pixels kept)"
+        return hand
+    rows, cols = rows + win[0].start, cols + win[1].start
+    z = frame.depth[rows, cols]
+    r_lo, r_hi, c_lo, c_hi = int(rows[0]), int(rows[-1]) + 1, int(cols.min()), int(cols.max()) + 1
+    crop = np.zeros((r_hi - r_lo, c_hi - c_lo), dtype=np.float32)
+    crop[rows - r_lo, cols - c_lo] = z
+    info = {**hand.info, "n_points": len(rows), "fine": f"{len(rows)} pixels (the coarse hand "
+            f"{hand.n_points})"}  # fmt: skip
+    points = pixels_to_world(cols, rows, z, intr)
+    if info.get("wrist") is not None:  # the ring may reach past the cut: the wrist moves there
+        below = float(((points - info["wrist"]) @ info["axis"]).min())
+        if below < 0:
+            info["wrist"] = info["wrist"] + below * info["axis"]
+            info["fine"] += f", the wrist {-below:.0f} mm lower"
+    return HandSegment(points, crop, (c_lo, r_lo, c_hi, r_hi), hand.shape, info, frame.depth)
 
 
 def _refine(frame: DepthFrame, coarse: _Coarse, found, p: SegmentationParams, info: dict):
