@@ -49,6 +49,7 @@ from handviz.depth.camera import Intrinsics, camera_to_world
 from handviz.depth.classifier import coarse_stride, context_forest, pixel_forest
 from handviz.depth.frames import DepthFrame
 from handviz.depth.labels import ARM, BODY, HAND, OBJECT
+from handviz.depth.planes import supporting_planes
 
 _CROSS = ndi.generate_binary_structure(2, 1)
 _SQUARE = ndi.generate_binary_structure(2, 2)
@@ -82,6 +83,16 @@ class SegmentationParams:
     coarse_stride: int | None = None
     #: a larger depth step between neighbouring coarse pixels separates two surfaces
     jump_mm: float = 30.0
+    #: large planes (a table top, a floor, a wall: seen area over plane_min_area_mm2, spread
+    #: over plane_min_extent_mm both ways) are taken out of the surfaces first: an arm lying
+    #: on a table meets it without a depth jump, and would be one thick "body" with it. A
+    #: pixel within plane_tolerance_mm + plane_tolerance_mm_per_m2 * (depth in m)^2 of one is
+    #: on it (the sensor's noise grows so; a finger on the table is about 15 mm thick)
+    remove_planes: bool = True
+    plane_tolerance_mm: float = 5.0
+    plane_tolerance_mm_per_m2: float = 4.0
+    plane_min_area_mm2: float = 100_000.0
+    plane_min_extent_mm: float = 250.0
     #: parts locally thicker than this half-width (torso, head, wall) are body, not hand
     body_half_width_mm: float = 65.0
     #: coarse pixels this close to the image edge count as leaving the image
@@ -191,6 +202,11 @@ class SegmentationParams:
         if self.max_hands < 1:
             raise ValueError(f"max_hands must be at least 1, got {self.max_hands}")
 
+    def plane_options(self) -> dict:
+        """The plane_* knobs as :func:`handviz.depth.planes.supporting_planes` takes them."""
+        names = ("tolerance_mm", "tolerance_mm_per_m2", "min_area_mm2", "min_extent_mm")
+        return {name: getattr(self, f"plane_{name}") for name in names}
+
 
 class HandSegment:
     """The hand cut out of one frame.
@@ -285,6 +301,11 @@ class _Coarse:
         self.d = d
         valid = (d > p.min_depth_mm) & (d < p.max_depth_mm)
         surf = _jump_split(d, valid, p.jump_mm)
+        on = p.remove_planes  # tables, floors, walls: an arm lying on one has no jump to it
+        self.planes = (
+            supporting_planes(d, valid, intr, s, **p.plane_options()) if on else valid & False
+        )
+        surf &= ~self.planes
         self.surfaces, self.n_surfaces = ndi.label(surf, structure=_CROSS)
         lab = self.surfaces
         f = 0.5 * (intr.fx + intr.fy)
@@ -966,6 +987,7 @@ def _nothing_seen(frame, coarse: _Coarse, tried: list, p, near) -> str:
         )
     n = int(valid.sum())
     shares = {
+        "large planes (tables, floors, walls)": coarse.planes.sum() / n,
         "bodies, walls and tables (thicker than a hand)": coarse.body.sum() / n,
         "arms": (coarse.cls == ARM).sum() / n,
         "objects": (coarse.cls == OBJECT).sum() / n,

@@ -338,6 +338,8 @@ def test_a_point_on_no_surface_or_outside_the_image_is_a_clear_message():
 def test_no_hand_says_what_was_seen():
     wall = DepthFrame(np.full(KINECT_V1.shape, 1200.0, np.float32), KINECT_V1, index=3)
     with pytest.raises(SegmentationError, match="bodies, walls and tables .* 100 %"):
+        segment_hand(wall, SegmentationParams(remove_planes=False))
+    with pytest.raises(SegmentationError, match=r"large planes \(tables, floors, walls\) 100 %"):
         segment_hand(wall)
 
 
