@@ -31,26 +31,27 @@ def _on_plane(normal, offset: float) -> np.ndarray:
     return np.where(z > 0, z, np.inf)
 
 
-def _table_with_box(noise_mm: float = 2.0):
+def _table_with_box(size=(180.0, 90.0, 25.0)):
     """A head-mounted view down at a table (its top 500 mm below the eyes, the head pitched
-    40 degrees down), a flat hand-sized box (180 x 90 mm, 25 mm tall) lying on it, and
-    nothing beyond 2 m: the coarse depth, the table's and the box's pixels."""
+    40 degrees down), a box lying on it (by default flat and hand-sized: 180 x 90 mm, 25 mm
+    tall), and nothing beyond 2 m: the coarse depth, the table's and the box's pixels."""
+    length, width, height = size
     pitch = np.radians(40.0)
     up = np.array([0.0, -np.cos(pitch), -np.sin(pitch)])  # the table's normal, camera frame
     table = _on_plane(up, -500.0)
-    top = _on_plane(up, -475.0)  # the box's top, 25 mm above the table
-    # the box's top face: 180 x 90 mm around the point of the table top 800 mm along the axis
+    top = _on_plane(up, -500.0 + height)  # the box's top
+    # the box's top face, around the point of the table top 800 mm along the axis
     rays = _rays()
     pts = rays * top[..., None]
     centre = np.array([0.0, 0.0, 800.0])
-    centre = centre + (-475.0 - centre @ up) * up
+    centre = centre + (-500.0 + height - centre @ up) * up
     across = np.array([1.0, 0.0, 0.0])
     ahead = np.cross(up, across)
     rel = pts - centre
-    box = (np.abs(rel @ across) <= 90.0) & (np.abs(rel @ ahead) <= 45.0)
+    box = (np.abs(rel @ across) <= length / 2) & (np.abs(rel @ ahead) <= width / 2)
     depth = np.where(box, top, table)
     rng = np.random.default_rng(3)
-    depth = depth + noise_mm * rng.standard_normal(depth.shape)
+    depth = depth + 2.0 * rng.standard_normal(depth.shape)  # a Kinect's noise at 1 m
     depth = np.where(depth < 2000.0, depth, 0.0).astype(np.float32)
     valid = depth > 200.0
     return depth, valid, valid & ~box, valid & box
@@ -66,12 +67,27 @@ def test_a_table_is_a_plane_and_a_hand_sized_box_on_it_is_not():
     assert (supporting_planes(depth, valid, KINECT_V1, STRIDE) == found).all()
 
 
-def test_a_hand_sized_flat_box_alone_is_no_plane():
-    depth, valid, _, box = _table_with_box()
-    alone = np.where(box, depth, 0.0).astype(np.float32)
-    assert not supporting_planes(alone, box, KINECT_V1, STRIDE).any()
-    # ... and the table itself is none when planes must be larger than it is seen
-    assert not supporting_planes(depth, valid, KINECT_V1, STRIDE, min_area_mm2=1e9).any()
+def test_a_finger_resting_on_the_table_stays():
+    # a finger-like bar, 15 mm thick, lying on the table: its top is no part of the table
+    depth, valid, table, finger = _table_with_box((80.0, 18.0, 15.0))
+    assert finger.sum() >= 5
+    found = supporting_planes(depth, valid, KINECT_V1, STRIDE)
+    assert found[table].mean() > 0.95 and not found[finger].any()
+
+
+def test_a_hand_sized_flat_box_near_the_camera_is_no_plane():
+    # a flat box of a palm's size (180 x 90 mm) 350 mm away, facing the camera: thousands of
+    # coarse pixels, perfectly flat, but not a table's size
+    z = _on_plane([0.1, -0.2, 1.0], 350.0)
+    pts = _rays() * z[..., None]
+    box = (np.abs(pts[..., 0]) <= 90.0) & (np.abs(pts[..., 1]) <= 45.0)
+    depth = np.where(box, z, 0.0).astype(np.float32)
+    assert box.sum() > 1000
+    assert not supporting_planes(depth, box, KINECT_V1, STRIDE).any()
+    # it is one, were planes allowed to be that small
+    assert supporting_planes(depth, box, KINECT_V1, STRIDE, min_area_mm2=10_000, min_extent_mm=50)[
+        box
+    ].all()
 
 
 def test_a_plane_needs_extent_in_both_directions():
