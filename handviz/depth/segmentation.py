@@ -7,7 +7,8 @@ apart here is shape, measured in mm, at two scales: the limbs' outlines (below),
 depth pattern of each pixel, which a random forest trained on the renderer's labelled scenes
 reads as hand, arm, body, object or background (:mod:`handviz.depth.classifier`):
 
-1. On a coarse grid (every ``coarse_stride``-th pixel), split the valid depth into smooth surfaces
+1. On a coarse grid (every ``coarse_stride``-th pixel), take out the large planes (a table, a
+   floor, a wall: :mod:`handviz.depth.planes`), then split the valid depth into smooth surfaces
    (connected components that do not cross a depth jump of more than ``jump_mm``).
 2. Measure each pixel's local half-width (distance to its surface's edge, in mm at its depth).
    Whatever is thicker than ``body_half_width_mm`` (torso, head, wall) is body, together with
