@@ -119,5 +119,8 @@ def test_an_arm_lying_on_the_table_is_found_once_the_table_is_taken_out(seed):
     assert scene.kind == "egocentric"
     recall, precision = _scores(scene, SegmentationParams())
     assert recall >= 0.9 and precision >= 0.9
-    recall_off, precision_off = _scores(scene, SegmentationParams(remove_planes=False))
+    # the planes' own part, without the fine stage (whose ring can make up for some of it)
+    recall, precision = _scores(scene, SegmentationParams(fine=False))
+    assert recall >= 0.9 and precision >= 0.9
+    recall_off, precision_off = _scores(scene, SegmentationParams(remove_planes=False, fine=False))
     assert recall_off < 0.9 or precision_off < 0.9
