@@ -17,7 +17,7 @@ milliseconds. Training needs scikit-learn; using the forest does not.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from pathlib import Path
 
 import numba
@@ -74,27 +74,57 @@ def feature_loop(depth, shares, rows, cols, fx, fy, offsets, channels, out):
             out[i, f] = _context_feature(depth, shares, r, c, z, sx, sy, offsets[f], channels[f])
 
 
+#: what a node of :attr:`PixelForest.packed` is (its column 0): a leaf, a depth comparison, one
+#: whose second probe is the pixel itself (b = 0: its depth, read without looking), or (>= 0)
+#: a second stage's share of that class
+LEAF, DEPTH, CENTRED = -3, -2, -1
+
+
 @numba.njit(cache=True, nogil=True)
-def forest_loop(depth, shares, rows, cols, fx, fy, offsets, channels, feature, threshold, left,
-                right, value, roots, out):  # fmt: skip
+def forest_loop(depth, shares, rows, cols, fx, fy, nodes, links, roots, out):
     """Class shares (N, C) of the pixels asked, averaged over the trees; one loop for both
-    stages (a first stage's channels are all -1: depth comparisons, ``shares`` unread)."""
+    stages (a first stage's ``shares`` are never read). The forest is laid out as
+    :attr:`PixelForest.packed` (``nodes`` its float32 view, ``links`` its int32 view): a
+    node's kind, probes and threshold, or a leaf's shares, in one row; a split's left child
+    the next row, so the processor's guess of the branch knows the next row's address and its
+    loads run ahead (a left child read from the row made the walk 1.7x slower)."""
     n_trees = roots.shape[0]
-    n_classes = value.shape[1]
+    n_classes = out.shape[1]
+    h, w = depth.shape
     for i in range(rows.shape[0]):
         r, c = rows[i], cols[i]
         z = depth[r, c]
+        far = z + FAR_MM  # what a probe outside the image or without a reading reads
+        centre = far if z <= 0 else z
         sx, sy = fx / z, fy / z
         for k in range(n_classes):
             out[i, k] = 0.0
         for t in range(n_trees):
             node = roots[t]
-            while feature[node] >= 0:
-                f = feature[node]
-                v = _context_feature(depth, shares, r, c, z, sx, sy, offsets[f], channels[f])
-                node = left[node] if v <= threshold[node] else right[node]
+            while True:
+                kind = links[node, 0]
+                if kind == LEAF:
+                    break
+                ra = r + int(round(nodes[node, 3] * sy))
+                ca = c + int(round(nodes[node, 2] * sx))
+                inside = ra >= 0 and ca >= 0 and ra < h and ca < w
+                if kind >= 0:  # the first stage's share of class ``kind`` (0 outside)
+                    v = shares[ra, ca, kind] if inside else np.float32(0.0)
+                else:
+                    a = depth[ra, ca] if inside else far
+                    if a <= 0:
+                        a = far
+                    b = centre
+                    if kind == DEPTH:
+                        rb = r + int(round(nodes[node, 5] * sy))
+                        cb = c + int(round(nodes[node, 4] * sx))
+                        b = depth[rb, cb] if rb >= 0 and cb >= 0 and rb < h and cb < w else far
+                        if b <= 0:
+                            b = far
+                    v = min(max(a - b, -CLIP_MM), CLIP_MM)
+                node = node + 1 if v <= nodes[node, 6] else links[node, 1]
             for k in range(n_classes):
-                out[i, k] += value[node, k]
+                out[i, k] += nodes[node, 1 + k]
         for k in range(n_classes):
             out[i, k] /= n_trees
 
@@ -145,7 +175,7 @@ class PixelForest:
         cols = np.ascontiguousarray(cols, dtype=np.int64)
         out = np.empty((len(rows), len(self.classes)), dtype=np.float32)
         if self.channels is None:
-            shares, channels = _NO_SHARES, _depth_only(len(self.offsets))
+            shares = _NO_SHARES
         elif shares is None or shares.shape != depth.shape + (len(self.classes),):
             raise ValueError(
                 f"a second-stage forest needs the first stage's shares, shape "
@@ -153,11 +183,39 @@ class PixelForest:
                 f"{None if shares is None else shares.shape}"
             )
         else:
-            shares, channels = np.ascontiguousarray(shares, dtype=np.float32), self.channels
-        forest_loop(depth, shares, rows, cols, float(fx), float(fy), self.offsets, channels,
-                    self.feature, self.threshold, self.left, self.right, self.value, self.roots,
-                    out)  # fmt: skip
+            shares = np.ascontiguousarray(shares, dtype=np.float32)
+        nodes = self.packed
+        forest_loop(depth, shares, rows, cols, float(fx), float(fy), nodes,
+                    nodes.view(np.int32), self.roots, out)  # fmt: skip
         return out
+
+    @cached_property
+    def packed(self) -> np.ndarray:
+        """The nodes as :func:`forest_loop` reads them, one float32 row each, in the trees'
+        depth-first order (a split's left child is the next row): column 0 the node's kind
+        (:data:`LEAF`, :data:`DEPTH`, :data:`CENTRED`, or a class c >= 0: the first stage's
+        share of c) and a split's right child in 1 (both int32: the loop reads them through
+        an int32 view); a split's offsets a (x, y), b (x, y) in 2-5 and its threshold in 6; a
+        leaf's class shares from 1 on."""
+        split = np.flatnonzero(self.feature >= 0)
+        if not np.array_equal(self.left[split], split + 1):
+            raise ValueError("the forest's nodes are not in depth-first order (a split's left "
+                             "child right after it), as scikit-learn writes them")  # fmt: skip
+        leaf = np.flatnonzero(self.feature < 0)
+        n_classes = self.value.shape[1]
+        packed = np.zeros((len(self.feature), max(8, 1 + n_classes)), dtype=np.float32)
+        links = packed.view(np.int32)
+        f = self.feature[split]
+        kind = np.where((self.offsets[f, 2] == 0) & (self.offsets[f, 3] == 0), CENTRED, DEPTH)
+        if self.channels is not None:
+            kind = np.where(self.channels[f] >= 0, self.channels[f], kind)
+        links[split, 0] = kind
+        links[split, 1] = self.right[split]
+        packed[split, 2:6] = self.offsets[f]
+        packed[split, 6] = self.threshold[split]
+        links[leaf, 0] = LEAF
+        packed[leaf, 1 : 1 + n_classes] = self.value[leaf]
+        return packed
 
     def save(self, path: str | Path) -> Path:
         from handviz.files import write_atomic
