@@ -2,12 +2,18 @@
 
 Goals (issue 4): segmentation with back-projection at 300+ frames per second, synthetic
 rendering at 30+ frames per second, so that neither limits a 30 fps stream.
+Also the first segment_hand of a fresh process, with an empty numba cache (a fresh install: the
+kernels compile) and with it filled (warm start).
 Run: python benchmarks/depth.py   (the real SR305 frames are used when ../shared is found)
 """
 
 from __future__ import annotations
 
+import argparse
 import os
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -57,12 +63,46 @@ def line(label: str, seconds: float, goal_fps: float | None = None) -> None:
     print(text)
 
 
+# the first segment_hand of a fresh process, timed in it (imports not counted)
+_FIRST_SEGMENT = """
+import time
+from handviz.depth.scenes import random_scenes
+from handviz.depth.segmentation import segment_hand
+frame = next(iter(random_scenes(1, 11))).frame(0)
+t = time.perf_counter()
+segment_hand(frame)
+print(time.perf_counter() - t)
+"""
+
+
+def first_segment_seconds(numba_cache: str) -> float:
+    """Seconds of the first segment_hand in a new Python process whose numba cache is
+    ``numba_cache``: empty, it is a fresh install's first call (the kernels compiled)."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=numba_cache)
+    env["PYTHONPATH"] = os.pathsep.join(
+        [str(Path(__file__).resolve().parents[1]), env.get("PYTHONPATH", "")]
+    )
+    run = subprocess.run([sys.executable, "-c", _FIRST_SEGMENT], env=env, check=True,
+                         capture_output=True, text=True)  # fmt: skip
+    return float(run.stdout.split()[-1])
+
+
 def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--start-only", action="store_true", help="only the cold and warm start")
+    args = p.parse_args()
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(
         f"load average {load:.2f} on {os.cpu_count()} cores; best of repeated runs per frame; "
         "segment_hand includes back-projecting the hand's points"
     )
+    with tempfile.TemporaryDirectory() as cache:
+        cold = first_segment_seconds(cache)
+        warm = first_segment_seconds(cache)  # the kernels cached by the first
+    print(f"{'cold start: first segment_hand, empty numba cache':40s} {cold:7.2f} s")
+    print(f"{'warm start: first segment_hand, kernels cached':40s} {warm:7.2f} s")
+    if args.start_only:
+        return
     model = HandModel()
     scene = SyntheticScene("random_walk", n_frames=30, seed=0)
     synthetic = [DepthFrame(scene.depth(k), KINECT_V1, k / 30, k) for k in range(len(scene))]
