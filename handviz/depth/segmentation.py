@@ -52,7 +52,6 @@ from handviz.depth.labels import ARM, BODY, HAND, OBJECT
 
 _CROSS = ndi.generate_binary_structure(2, 1)
 _SQUARE = ndi.generate_binary_structure(2, 2)
-_SQUARE_5 = np.ones((5, 5), dtype=bool)
 # (pixel, its neighbour) slice pairs for the 4 direct neighbours
 _DIRECT_NEIGHBOURS = [
     (
@@ -309,6 +308,7 @@ class _Coarse:
             self.limbs.ravel(), weights=(pitch * pitch).ravel(), minlength=self.n_limbs + 1
         )
         self.limb_slices = ndi.find_objects(self.limbs)
+        self._pixels: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def _classify(self, limbs: np.ndarray, intr: Intrinsics, p) -> np.ndarray:
         """The forest's classes of the limb pixels (``cls``, 0 elsewhere) and its hand and arm
@@ -337,10 +337,10 @@ class _Coarse:
                slice(max(cols.min() - 1, 0), min(cols.max() + 2, w)))  # fmt: skip
         asked, limbs_w = asked[win], limbs[win]
         read = asked.copy()  # the limbs read (the checkerboard's pixels and the others)
-        if p.classify_checkerboard:
-            grid = np.add.outer(np.arange(win[0].start, win[0].stop), np.arange(win[1].start,
-                                win[1].stop)) % 2 == 0  # fmt: skip
-            asked &= grid
+        if p.classify_checkerboard:  # the pixels whose row + column is even
+            odd = (win[0].start + win[1].start) % 2
+            asked[0::2, 1 - odd :: 2] = False
+            asked[1::2, odd::2] = False
         rows, cols = np.nonzero(asked)
         raw = np.zeros(asked.shape + (5,), dtype=np.float32)
         fx, fy = intr.fx / s, intr.fy / s
@@ -448,15 +448,21 @@ class _Coarse:
     def other_slices(self) -> list:
         return ndi.find_objects(self.other_pieces)
 
+    def pixels(self, limb: int) -> tuple[np.ndarray, np.ndarray]:
+        """A limb's coarse pixels (rows, cols), row-major (found once; do not change them)."""
+        if limb not in self._pixels:
+            sv, su = self.limb_slices[limb - 1]
+            vv, uu = np.nonzero(self.limbs[sv, su] == limb)
+            self._pixels[limb] = (vv + sv.start, uu + su.start)
+        return self._pixels[limb]
+
     def _values(self, limb: int) -> np.ndarray:
-        sv, su = self.limb_slices[limb - 1]
-        return self.d[sv, su][self.limbs[sv, su] == limb]
+        return self.d[self.pixels(limb)]
 
     def distance(self, limb: int, point: np.ndarray, intr: Intrinsics) -> float:
         """How far (mm) a limb's nearest pixel is from a camera-frame point."""
-        sv, su = self.limb_slices[limb - 1]
-        vv, uu = np.nonzero(self.limbs[sv, su] == limb)
-        pts = _coarse_points(self.d, vv + sv.start, uu + su.start, intr, self.s)
+        vv, uu = self.pixels(limb)
+        pts = _coarse_points(self.d, vv, uu, intr, self.s)
         return float(np.linalg.norm(pts - point, axis=1).min())
 
     def nearest(self, limb: int) -> float:
@@ -475,6 +481,13 @@ class _Coarse:
 def _dot(points: np.ndarray, v: np.ndarray) -> np.ndarray:
     """points (n, 3) . v (3,), without BLAS (whose threads stall on a busy machine)."""
     return points[:, 0] * v[0] + points[:, 1] * v[1] + points[:, 2] * v[2]
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of two 3-vectors (the same products and differences) without its overhead."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
 
 
 def _principal_axis(pts: np.ndarray) -> tuple[np.ndarray, float]:
@@ -515,10 +528,7 @@ def _find_hand(
     farthest from the camera; ``reverse`` takes the other end instead (fingers that reach the
     image edge, an elbow nearer to the camera than the hand)."""
     s = coarse.s
-    sv, su = coarse.limb_slices[limb - 1]
-    vv, uu = np.nonzero(coarse.limbs[sv, su] == limb)
-    vv += sv.start
-    uu += su.start
+    vv, uu = coarse.pixels(limb)
     pts = _coarse_points(coarse.d, vv, uu, intr, s)
     anchor = coarse.body_contact[vv, uu] | coarse.border_contact[vv, uu]
     hl = p.hand_length_mm
@@ -565,7 +575,7 @@ def _find_hand(
         across = rel - along[:, None] * axis
         prof = near & (np.linalg.norm(across, axis=1) <= p.max_half_span * hl)
         # sideways across the arm as the camera sees it: perpendicular to axis and view ray
-        side_dir = np.cross(axis, tip / np.linalg.norm(tip))
+        side_dir = _cross(axis, tip / np.linalg.norm(tip))
         side_dir /= max(np.linalg.norm(side_dir), 1e-9)
         cut_at, how, palm_w, widens = _wrist_from_profile(
             along[prof], _dot(across[prof], side_dir), p
@@ -640,6 +650,19 @@ def _without_sure_arm(coarse: _Coarse, vv, uu, along: np.ndarray, keep: np.ndarr
     return rest if (pitch**2).sum() >= p.min_hand_area_mm2 else keep
 
 
+def _holes(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """The pixels ``mask`` encloses (``binary_fill_holes(mask) & ~mask``), row-major, and the
+    number of the hole each is in (1..n, some unused): the 4-connected pieces of the rest that
+    do not reach the array's edge, found by one labelling (no fill from the edge)."""
+    gaps, n = ndi.label(~mask, structure=_CROSS)
+    outside = np.zeros(n + 1, dtype=bool)
+    for edge in (gaps[0], gaps[-1], gaps[:, 0], gaps[:, -1]):
+        outside[edge] = True
+    outside[0] = True  # the mask itself
+    hv, hu = np.nonzero(~outside[gaps])
+    return hv, hu, gaps[hv, hu], n
+
+
 def _filled(coarse: _Coarse, found, intr: Intrinsics, p):
     """The hand with its small holes filled: pixels enclosed by it that the forest called an
     object or a body by mistake (noise on a palm), smaller than ``max_hole_mm2``."""
@@ -647,14 +670,13 @@ def _filled(coarse: _Coarse, found, intr: Intrinsics, p):
     v0, u0 = int(vv.min()), int(uu.min())
     mask = np.zeros((int(vv.max()) - v0 + 1, int(uu.max()) - u0 + 1), dtype=bool)
     mask[vv - v0, uu - u0] = True
-    holes, n = ndi.label(ndi.binary_fill_holes(mask) & ~mask, structure=_CROSS)
-    if n == 0:
+    hv, hu, hole, n = _holes(mask)
+    if len(hv) == 0:
         return found
-    hv, hu = np.nonzero(holes)
     depth = coarse.d[hv + v0, hu + u0]
     pitch = coarse.mm_per_px[hv + v0, hu + u0].astype(float)
-    area = np.bincount(holes[hv, hu], weights=pitch**2, minlength=n + 1)
-    keep = (area[holes[hv, hu]] <= p.max_hole_mm2) & (depth > p.min_depth_mm)
+    area = np.bincount(hole, weights=pitch**2, minlength=n + 1)
+    keep = (area[hole] <= p.max_hole_mm2) & (depth > p.min_depth_mm)
     if not keep.any():
         return found
     hv, hu = hv[keep] + v0, hu[keep] + u0
@@ -691,6 +713,12 @@ def _label_turn(coarse: _Coarse, vv, uu, along: np.ndarray, p) -> float | None:
     return -((i + 0.5 + lead[i] / (lead[i] - lead[i + 1])) * b)
 
 
+def _grown(mask: np.ndarray) -> np.ndarray:
+    """``mask`` grown by 2 pixels in every direction (a 5 x 5 square), nothing beyond the array:
+    ``ndi.binary_dilation(mask, np.ones((5, 5)))`` in half its time."""
+    return ndi.maximum_filter(mask, size=5, mode="constant", cval=False)
+
+
 def _with_small_pieces(
     coarse: _Coarse,
     found,
@@ -713,7 +741,7 @@ def _with_small_pieces(
     v1, u1 = int(vv.max()) + m + 1, int(uu.max()) + m + 1
     hand = np.zeros(coarse.limbs[v0:v1, u0:u1].shape, dtype=bool)
     hand[vv - v0, uu - u0] = True
-    near = ndi.binary_dilation(hand, _SQUARE_5)
+    near = _grown(hand)
     beyond = np.zeros(0, dtype=int)
     other = coarse.other[v0:v1, u0:u1]
     if (near & other).any():
@@ -729,9 +757,9 @@ def _with_small_pieces(
                    min(max([u1] + [c.stop for _, c in boxes]) + m, w)))  # fmt: skip
         hand_b = np.zeros(coarse.limbs[b].shape, dtype=bool)
         hand_b[vv - b[0].start, uu - b[1].start] = True
-        by_object = ndi.binary_dilation(np.isin(coarse.other_pieces[b], held), _SQUARE_5)
+        by_object = _grown(np.isin(coarse.other_pieces[b], held))
         limbs_b = coarse.limbs[b]
-        beyond = np.unique(limbs_b[by_object & ~ndi.binary_dilation(hand_b, _SQUARE_5)])
+        beyond = np.unique(limbs_b[by_object & ~_grown(hand_b)])
         beyond = beyond[beyond > 0]
         beyond = beyond[coarse.limb_area[beyond] < p.min_hand_area_mm2]
     around = near & ~hand
@@ -745,9 +773,7 @@ def _with_small_pieces(
         if int(k) in cut_parts:
             pieces.append(cut_parts[int(k)])
             continue
-        sv, su = coarse.limb_slices[k - 1]
-        lv, lu = np.nonzero(coarse.limbs[sv, su] == k)
-        pieces.append((lv + sv.start, lu + su.start))
+        pieces.append(coarse.pixels(int(k)))
     ov = np.concatenate([a for a, _ in pieces])
     ou = np.concatenate([b for _, b in pieces])
     # a piece behind the hand must be of a finger's size, not a surface the hand is in front of
@@ -803,6 +829,21 @@ def _joined_with_pieces(coarse: _Coarse, found, info: dict, intr: Intrinsics, p)
     return joined, {**info, "score": score}
 
 
+def _median3(x: np.ndarray) -> np.ndarray:
+    """``ndi.median_filter(x, size=3, mode="nearest")`` of a 1-D array without NaN, in a
+    tenth of its time (the median of three is the largest of the smaller two)."""
+    padded = np.concatenate([x[:1], x, x[-1:]])
+    a, b, c = padded[:-2], x, padded[2:]
+    return np.maximum(np.minimum(a, b), np.minimum(np.maximum(a, b), c))
+
+
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a short 1-D array without NaN, in a tenth of its time."""
+    x = np.sort(x)
+    m = len(x) // 2
+    return float(x[m] if len(x) % 2 else (x[m - 1] + x[m]) / 2)
+
+
 def _wrist_from_profile(along: np.ndarray, side: np.ndarray, p: SegmentationParams):
     """Where the arm widens from forearm to palm, scanning from the forearm towards the tip.
 
@@ -819,17 +860,16 @@ def _wrist_from_profile(along: np.ndarray, side: np.ndarray, p: SegmentationPara
     lo_side = np.full(n_bins, np.inf)
     np.maximum.at(hi_side, k, side)
     np.minimum.at(lo_side, k, side)
-    width = np.where(np.isfinite(hi_side), hi_side - lo_side, 0.0)
-    width = ndi.median_filter(width, size=3, mode="nearest")
+    width = _median3(np.where(np.isfinite(hi_side), hi_side - lo_side, 0.0))
     centres = -(np.arange(n_bins) + 0.5) * b  # bin i covers along in (-(i+1) b, -i b]
     lo, hi = -p.wrist_window[1] * hl, -p.wrist_window[0] * hl
     window = np.flatnonzero((centres >= lo) & (centres <= hi))  # tip side first
-    far = window[centres[window] <= lo + p.forearm_fraction * (hi - lo)]
-    far = far[width[far] > 0]
+    in_far = (centres[window] <= lo + p.forearm_fraction * (hi - lo)) & (width[window] > 0)
+    far = window[in_far]
     palm_w = float(width[: window[-1] + 1].max())
     if len(far) < 2:
         return lo, "none (nothing of the arm beyond the wrist window)", palm_w, False
-    forearm_w = float(np.median(width[far]))
+    forearm_w = _median(width[far])
     # a slice unlike the forearm: wider (the palm, seen from the front), or thinner (the palm
     # edge-on, a fist from the side)
     # slices far thinner than the forearm hold too few points to measure (a surface seen at a
@@ -843,7 +883,6 @@ def _wrist_from_profile(along: np.ndarray, side: np.ndarray, p: SegmentationPara
     # wider, a torso or the image edge); the palm: the first two slices in a row unlike it on
     # its tip side
     like = measured[window] & ~unlike[window]
-    in_far = np.isin(window, far)
     best, best_len, best_start, run, run_far = (0, 0), 0, None, 0, 0
     for j, is_like in enumerate(like):
         run, run_far = (run + 1, run_far + int(in_far[j])) if is_like else (0, 0)
@@ -1043,7 +1082,8 @@ def _refine(frame: DepthFrame, coarse: _Coarse, found, p: SegmentationParams, in
         raise SegmentationError(f"frame {frame.index}: the hand found on the coarse grid is empty")
     sel[kv[~fine], ku[~fine]] = False
     idx = idx[fine]
-    points = np.stack([wx[idx], wy[idx], wz[idx]], axis=1)  # row-major, like the image
+    points = np.empty((len(idx), 3))  # row-major, like the image
+    points[:, 0], points[:, 1], points[:, 2] = wx[idx], wy[idx], wz[idx]
     rows, cols = cv[idx], cu[idx]
     r_lo, r_hi, c_lo, c_hi = int(rows[0]), int(rows[-1]) + 1, int(cols.min()), int(cols.max()) + 1
     crop_depth = np.where(sel[r_lo:r_hi, c_lo:c_hi], crop[r_lo:r_hi, c_lo:c_hi], np.float32(0))

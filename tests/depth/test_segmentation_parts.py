@@ -1,0 +1,56 @@
+"""The segmentation's faster helpers against the library code each replaced, to the bit."""
+
+import numpy as np
+import pytest
+from scipy import ndimage as ndi
+
+from handviz.depth.segmentation import _cross, _grown, _holes, _median, _median3
+
+RNG = np.random.default_rng(12)
+
+
+def _arrays(n: int = 300):
+    """Random 1-D arrays of 1..40 values, some with ties (a few distinct values)."""
+    for _ in range(n):
+        x = RNG.normal(50.0, 20.0, RNG.integers(1, 41))
+        yield np.round(x / 10) * 10 if RNG.random() < 0.3 else x
+
+
+def test_median3_is_ndimages_median_filter_of_size_3():
+    for x in _arrays():
+        want = ndi.median_filter(x, size=3, mode="nearest")
+        assert _median3(x).tobytes() == want.tobytes()
+
+
+def test_median_is_numpys():
+    for x in _arrays():
+        assert np.float64(_median(x)).tobytes() == np.float64(np.median(x)).tobytes()
+
+
+@pytest.mark.parametrize("density", [0.02, 0.2, 0.6])
+def test_grown_is_a_binary_dilation_by_a_5x5_square(density):
+    for _ in range(100):
+        mask = RNG.random(RNG.integers(1, 30, 2)) < density
+        want = ndi.binary_dilation(mask, np.ones((5, 5), dtype=bool))
+        np.testing.assert_array_equal(_grown(mask), want)
+
+
+def test_cross_is_numpys():
+    for _ in range(200):
+        a, b = RNG.normal(0, 100, 3), RNG.normal(0, 1, 3)
+        assert _cross(a, b).tobytes() == np.cross(a, b).tobytes()
+
+
+@pytest.mark.parametrize("density", [0.3, 0.5, 0.7, 0.9])
+def test_holes_are_what_binary_fill_holes_fills(density):
+    cross = ndi.generate_binary_structure(2, 1)
+    for _ in range(100):
+        mask = RNG.random(RNG.integers(1, 30, 2)) < density
+        filled = ndi.binary_fill_holes(mask) & ~mask
+        hv, hu, hole, n = _holes(mask)
+        np.testing.assert_array_equal(np.stack([hv, hu]), np.stack(np.nonzero(filled)))
+        # the same holes: the numbers split the pixels as the holes' own labelling does
+        want, _ = ndi.label(filled, structure=cross)
+        pairs = set(zip(hole.tolist(), want[hv, hu].tolist(), strict=True))
+        assert len(pairs) == len(set(hole.tolist())) == len(set(want[hv, hu].tolist()))
+        assert (hole >= 1).all() and (hole <= n).all()
