@@ -42,6 +42,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
+import numba
 import numpy as np
 from scipy import ndimage as ndi
 
@@ -50,8 +51,6 @@ from handviz.depth.classifier import coarse_stride, context_forest, pixel_forest
 from handviz.depth.frames import DepthFrame
 from handviz.depth.labels import ARM, BODY, HAND, OBJECT
 
-_CROSS = ndi.generate_binary_structure(2, 1)
-_SQUARE = ndi.generate_binary_structure(2, 2)
 # (pixel, its neighbour) slice pairs for the 4 direct neighbours
 _DIRECT_NEIGHBOURS = [
     (
@@ -63,6 +62,65 @@ _DIRECT_NEIGHBOURS = [
     )
     for dv, du in ((-1, 0), (0, -1), (0, 1), (1, 0))
 ]
+
+
+@numba.njit(cache=True, nogil=True)
+def _label_loop(mask, diagonal, out, parent):
+    """``ndimage.label`` of a uint8 (H, W) mask into ``out``, numbered alike (pieces in the
+    order of their first pixel, row-major): 4-connected, or 8- with ``diagonal``; returns the
+    number of pieces. ``parent`` holds at least H * W // 2 + 2 provisional numbers."""
+    h, w = mask.shape
+    n = 0
+    for r in range(h):
+        for c in range(w):
+            if mask[r, c] == 0:
+                out[r, c] = 0
+                continue
+            # the neighbours seen before: left, up, and up-left and up-right if diagonal
+            lab = 0
+            for k in range(4 if diagonal else 2):
+                rr = r if k == 0 else r - 1
+                cc = c - 1 if k == 0 or k == 2 else (c if k == 1 else c + 1)
+                if rr < 0 or cc < 0 or cc >= w or out[rr, cc] == 0:
+                    continue
+                root = out[rr, cc]
+                while parent[root] != root:
+                    root = parent[root]
+                if lab == 0:
+                    lab = root
+                elif root < lab:  # the smaller number is the root of the two
+                    parent[lab] = root
+                    lab = root
+                elif root > lab:
+                    parent[root] = lab
+            if lab == 0:
+                n += 1
+                parent[n] = n
+                lab = n
+            out[r, c] = lab
+    # a piece's root is its smallest provisional number, its first pixel's: numbered in that
+    # order (a non-root's parent is smaller, so it is numbered by then)
+    count = 0
+    for k in range(1, n + 1):
+        if parent[k] == k:
+            count += 1
+            parent[k] = -count
+        else:
+            parent[k] = parent[parent[k]]
+    for r in range(h):
+        for c in range(w):
+            if out[r, c] > 0:
+                out[r, c] = -parent[out[r, c]]
+    return count
+
+
+def _label(mask: np.ndarray, diagonal: bool = False) -> tuple[np.ndarray, int]:
+    """The 4-connected (or with ``diagonal`` 8-connected) pieces of a 2-D mask, numbered 1..n
+    as ``ndimage.label`` numbers them (int32), and n: in half its time."""
+    mask = np.ascontiguousarray(mask, dtype=np.bool_).view(np.uint8)
+    out = np.empty(mask.shape, dtype=np.int32)
+    n = _label_loop(mask, diagonal, out, np.empty(mask.size // 2 + 2, dtype=np.int32))
+    return out, int(n)
 
 
 class SegmentationError(ValueError):
@@ -284,7 +342,7 @@ class _Coarse:
         self.d = d
         valid = (d > p.min_depth_mm) & (d < p.max_depth_mm)
         surf = _jump_split(d, valid, p.jump_mm)
-        self.surfaces, self.n_surfaces = ndi.label(surf, structure=_CROSS)
+        self.surfaces, self.n_surfaces = _label(surf)
         lab = self.surfaces
         f = 0.5 * (intr.fx + intr.fy)
         self.mm_per_px = d * np.float32(s / f)  # the coarse pixel pitch at each depth
@@ -292,7 +350,7 @@ class _Coarse:
         limbs = surf & ~body
         self.other = other = self._classify(limbs, intr, p)
         self.limb_mask = limbs & ~other
-        self.limbs, self.n_limbs = ndi.label(self.limb_mask, structure=_CROSS)
+        self.limbs, self.n_limbs = _label(self.limb_mask)
         # where a limb joins a body of the same surface, and where it leaves the image
         same_body = np.zeros_like(surf)
         for sl_a, sl_b in _DIRECT_NEIGHBOURS:
@@ -326,7 +384,7 @@ class _Coarse:
         self.arm_share = np.zeros(d.shape, dtype=np.float32)
         self.first_shares = np.zeros(d.shape + (5,), dtype=np.float32)
         self.context_mask = np.zeros(d.shape, dtype=bool)
-        pieces, n = ndi.label(limbs, structure=_CROSS)
+        pieces, n = _label(limbs)
         area = np.bincount(pieces.ravel(), weights=pitch2.ravel(), minlength=n + 1)
         asked = limbs & (area >= 0.5 * p.min_hand_area_mm2)[pieces]
         if not asked.any():
@@ -381,7 +439,7 @@ class _Coarse:
         # of (a few pixels of one inside a palm are noise; a real palm, flat as a box, can
         # look a little like one to it)
         other = (cls == OBJECT) | (cls == BODY)
-        pieces, n = ndi.label(other, structure=_SQUARE)
+        pieces, n = _label(other, diagonal=True)
         if n:
             area = np.bincount(pieces.ravel(), weights=pitch2[win].ravel(), minlength=n + 1)
             sure = np.maximum(shares[..., OBJECT], shares[..., BODY]).ravel()
@@ -442,7 +500,7 @@ class _Coarse:
     @cached_property
     def other_pieces(self) -> np.ndarray:
         """The objects and bodies the forest took out of the limbs, labelled piece by piece."""
-        return ndi.label(self.other, structure=_SQUARE)[0]
+        return _label(self.other, diagonal=True)[0]
 
     @cached_property
     def other_slices(self) -> list:
@@ -548,7 +606,7 @@ def _find_hand(
     v_lo, u_lo = vv.min(), uu.min()
     img = np.zeros((vv.max() - v_lo + 1, uu.max() - u_lo + 1), dtype=bool)
     img[vv[ball] - v_lo, uu[ball] - u_lo] = True
-    pieces, _ = ndi.label(img, structure=_SQUARE)
+    pieces, _ = _label(img, diagonal=True)
     piece = pieces[vv - v_lo, uu - u_lo]
     same = piece == piece[tip_k]
     vv, uu, pts = vv[same], uu[same], pts[same]
@@ -641,7 +699,7 @@ def _without_sure_arm(coarse: _Coarse, vv, uu, along: np.ndarray, keep: np.ndarr
     v_lo, u_lo = vv.min(), uu.min()
     img = np.zeros((vv.max() - v_lo + 1, uu.max() - u_lo + 1), dtype=bool)
     img[vv[rest] - v_lo, uu[rest] - u_lo] = True
-    pieces, _ = ndi.label(img, structure=_SQUARE)
+    pieces, _ = _label(img, diagonal=True)
     piece = pieces[vv - v_lo, uu - u_lo]
     tip_side = np.unique(piece[rest & (along >= 0.5 * along[keep].min())])
     rest &= np.isin(piece, tip_side[tip_side > 0])
@@ -654,7 +712,7 @@ def _holes(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """The pixels ``mask`` encloses (``binary_fill_holes(mask) & ~mask``), row-major, and the
     number of the hole each is in (1..n, some unused): the 4-connected pieces of the rest that
     do not reach the array's edge, found by one labelling (no fill from the edge)."""
-    gaps, n = ndi.label(~mask, structure=_CROSS)
+    gaps, n = _label(~mask)
     outside = np.zeros(n + 1, dtype=bool)
     for edge in (gaps[0], gaps[-1], gaps[:, 0], gaps[:, -1]):
         outside[edge] = True
@@ -1073,7 +1131,7 @@ def _refine(frame: DepthFrame, coarse: _Coarse, found, p: SegmentationParams, in
     sel = np.zeros((nr * s, nc * s), dtype=bool)
     sel[kv, ku] = True
     # only the pieces that hold a pixel the coarse search called hand
-    labels, _ = ndi.label(sel, structure=_CROSS)
+    labels, _ = _label(sel)
     good = np.zeros(labels.max() + 1, dtype=bool)
     good[labels[(vv - r0) * s + half, (uu - c0) * s + half]] = True
     good[0] = False

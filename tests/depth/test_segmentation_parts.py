@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy import ndimage as ndi
 
-from handviz.depth.segmentation import _cross, _grown, _holes, _median, _median3
+from handviz.depth.segmentation import _cross, _grown, _holes, _label, _median, _median3
 
 RNG = np.random.default_rng(12)
 
@@ -54,3 +54,21 @@ def test_holes_are_what_binary_fill_holes_fills(density):
         pairs = set(zip(hole.tolist(), want[hv, hu].tolist(), strict=True))
         assert len(pairs) == len(set(hole.tolist())) == len(set(want[hv, hu].tolist()))
         assert (hole >= 1).all() and (hole <= n).all()
+
+
+@pytest.mark.parametrize("diagonal", [False, True])
+def test_label_numbers_the_pieces_as_ndimage_does(diagonal):
+    structure = ndi.generate_binary_structure(2, 2 if diagonal else 1)
+    masks = [RNG.random(RNG.integers(1, 40, 2)) < RNG.random() for _ in range(400)]
+    # the most pieces a mask can have (a checkerboard, odd sides), none, one, a blob's edges
+    masks += [
+        np.indices((7, 9)).sum(axis=0) % 2 == 0,
+        np.zeros((3, 4), bool),
+        np.ones((5, 2), bool),
+    ]
+    masks += [ndi.gaussian_filter(RNG.random((60, 80)), 3) > 0.5 for _ in range(20)]
+    for mask in masks:
+        want, n = ndi.label(mask, structure=structure)
+        got, m = _label(mask, diagonal=diagonal)
+        assert m == n and got.dtype == want.dtype
+        np.testing.assert_array_equal(got, want)
