@@ -65,10 +65,13 @@ _DIRECT_NEIGHBOURS = [
 
 
 @numba.njit(cache=True, nogil=True)
-def _label_loop(mask, diagonal, out, parent):
+def _label_loop(mask, diagonal, weights, out, parent, sums, boxes):
     """``ndimage.label`` of a uint8 (H, W) mask into ``out``, numbered alike (pieces in the
     order of their first pixel, row-major): 4-connected, or 8- with ``diagonal``; returns the
-    number of pieces. ``parent`` holds at least H * W // 2 + 2 provisional numbers."""
+    number of pieces. ``parent`` holds at least H * W // 2 + 2 provisional numbers. If
+    ``sums`` is not empty, sums[k] += each of piece k's ``weights``, row-major (as
+    ``np.bincount`` adds them); if ``boxes`` is not empty, boxes[k] = its first and last row and
+    column."""
     h, w = mask.shape
     n = 0
     for r in range(h):
@@ -107,11 +110,26 @@ def _label_loop(mask, diagonal, out, parent):
             parent[k] = -count
         else:
             parent[k] = parent[parent[k]]
+    for k in range(1, count + 1 if boxes.shape[0] else 1):
+        boxes[k, 0], boxes[k, 1], boxes[k, 2], boxes[k, 3] = h, -1, w, -1
     for r in range(h):
         for c in range(w):
             if out[r, c] > 0:
-                out[r, c] = -parent[out[r, c]]
+                k = -parent[out[r, c]]
+                out[r, c] = k
+                if sums.shape[0]:
+                    sums[k] += weights[r, c]
+                if boxes.shape[0]:
+                    boxes[k, 0] = min(boxes[k, 0], r)
+                    boxes[k, 1] = max(boxes[k, 1], r)
+                    boxes[k, 2] = min(boxes[k, 2], c)
+                    boxes[k, 3] = max(boxes[k, 3], c)
     return count
+
+
+_NO_WEIGHTS = np.zeros((0, 0), dtype=np.float32)
+_NO_SUMS = np.zeros(0)
+_NO_BOXES = np.zeros((0, 4), dtype=np.int32)
 
 
 def _label(mask: np.ndarray, diagonal: bool = False) -> tuple[np.ndarray, int]:
@@ -119,8 +137,23 @@ def _label(mask: np.ndarray, diagonal: bool = False) -> tuple[np.ndarray, int]:
     as ``ndimage.label`` numbers them (int32), and n: in half its time."""
     mask = np.ascontiguousarray(mask, dtype=np.bool_).view(np.uint8)
     out = np.empty(mask.shape, dtype=np.int32)
-    n = _label_loop(mask, diagonal, out, np.empty(mask.size // 2 + 2, dtype=np.int32))
+    parent = np.empty(mask.size // 2 + 2, dtype=np.int32)
+    n = _label_loop(mask, diagonal, _NO_WEIGHTS, out, parent, _NO_SUMS, _NO_BOXES)
     return out, int(n)
+
+
+def _label_sums(mask: np.ndarray, weights: np.ndarray, diagonal: bool = False, boxes: bool = False):
+    """:func:`_label` and each piece's sum of ``weights`` (float32, the mask's
+    shape), (n + 1,) with 0 for the background (``np.bincount``'s sums of its pieces' weights),
+    and with ``boxes`` each piece's (first row, last row, first column, last column)."""
+    mask = np.ascontiguousarray(mask, dtype=np.bool_).view(np.uint8)
+    out = np.empty(mask.shape, dtype=np.int32)
+    size = mask.size // 2 + 2
+    sums = np.zeros(size)
+    box = np.empty((size, 4), dtype=np.int32) if boxes else _NO_BOXES
+    weights = np.ascontiguousarray(weights, dtype=np.float32)
+    n = int(_label_loop(mask, diagonal, weights, out, np.empty(size, np.int32), sums, box))
+    return (out, n, sums[: n + 1]) + ((box[: n + 1],) if boxes else ())
 
 
 class SegmentationError(ValueError):
@@ -346,11 +379,15 @@ class _Coarse:
         lab = self.surfaces
         f = 0.5 * (intr.fx + intr.fy)
         self.mm_per_px = d * np.float32(s / f)  # the coarse pixel pitch at each depth
+        self.pitch2 = self.mm_per_px * self.mm_per_px  # the area a coarse pixel sees
         self.body = body = self._body(lab, d, s * 2, f, p)
         limbs = surf & ~body
         self.other = other = self._classify(limbs, intr, p)
         self.limb_mask = limbs & ~other
-        self.limbs, self.n_limbs = _label(self.limb_mask)
+        # each limb's seen area in mm^2, and its box (first and last row and column)
+        self.limbs, self.n_limbs, self.limb_area, self.limb_boxes = _label_sums(
+            self.limb_mask, self.pitch2, boxes=True
+        )
         # where a limb joins a body of the same surface, and where it leaves the image
         same_body = np.zeros_like(surf)
         for sl_a, sl_b in _DIRECT_NEIGHBOURS:
@@ -360,12 +397,6 @@ class _Coarse:
         edge = np.ones_like(surf)
         edge[m:-m, m:-m] = False
         self.border_contact = self.limb_mask & edge
-        # limb sizes: seen area in mm^2
-        pitch = self.mm_per_px
-        self.limb_area = np.bincount(
-            self.limbs.ravel(), weights=(pitch * pitch).ravel(), minlength=self.n_limbs + 1
-        )
-        self.limb_slices = ndi.find_objects(self.limbs)
         self._pixels: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def _classify(self, limbs: np.ndarray, intr: Intrinsics, p) -> np.ndarray:
@@ -378,14 +409,13 @@ class _Coarse:
         3 x 3 neighbourhood, so that single pixels the forest got wrong (noise on a real palm)
         make no holes either."""
         d, s = self.d, self.s
-        pitch2 = self.mm_per_px * self.mm_per_px
+        pitch2 = self.pitch2
         self.cls = np.zeros(d.shape, dtype=np.uint8)
         self.hand_share = np.zeros(d.shape, dtype=np.float32)
         self.arm_share = np.zeros(d.shape, dtype=np.float32)
         self.first_shares = np.zeros(d.shape + (5,), dtype=np.float32)
         self.context_mask = np.zeros(d.shape, dtype=bool)
-        pieces, n = _label(limbs)
-        area = np.bincount(pieces.ravel(), weights=pitch2.ravel(), minlength=n + 1)
+        pieces, n, area = _label_sums(limbs, pitch2)
         asked = limbs & (area >= 0.5 * p.min_hand_area_mm2)[pieces]
         if not asked.any():
             return np.zeros(d.shape, dtype=bool)
@@ -439,9 +469,8 @@ class _Coarse:
         # of (a few pixels of one inside a palm are noise; a real palm, flat as a box, can
         # look a little like one to it)
         other = (cls == OBJECT) | (cls == BODY)
-        pieces, n = _label(other, diagonal=True)
+        pieces, n, area = _label_sums(other, pitch2[win], diagonal=True)
         if n:
-            area = np.bincount(pieces.ravel(), weights=pitch2[win].ravel(), minlength=n + 1)
             sure = np.maximum(shares[..., OBJECT], shares[..., BODY]).ravel()
             count = np.maximum(np.bincount(pieces.ravel(), minlength=n + 1), 1)
             mean = np.bincount(pieces.ravel(), weights=sure, minlength=n + 1) / count
@@ -509,9 +538,9 @@ class _Coarse:
     def pixels(self, limb: int) -> tuple[np.ndarray, np.ndarray]:
         """A limb's coarse pixels (rows, cols), row-major (found once; do not change them)."""
         if limb not in self._pixels:
-            sv, su = self.limb_slices[limb - 1]
-            vv, uu = np.nonzero(self.limbs[sv, su] == limb)
-            self._pixels[limb] = (vv + sv.start, uu + su.start)
+            r0, r1, c0, c1 = self.limb_boxes[limb]
+            vv, uu = np.nonzero(self.limbs[r0 : r1 + 1, c0 : c1 + 1] == limb)
+            self._pixels[limb] = (vv + r0, uu + c0)
         return self._pixels[limb]
 
     def _values(self, limb: int) -> np.ndarray:

@@ -4,7 +4,15 @@ import numpy as np
 import pytest
 from scipy import ndimage as ndi
 
-from handviz.depth.segmentation import _cross, _grown, _holes, _label, _median, _median3
+from handviz.depth.segmentation import (
+    _cross,
+    _grown,
+    _holes,
+    _label,
+    _label_sums,
+    _median,
+    _median3,
+)
 
 RNG = np.random.default_rng(12)
 
@@ -72,3 +80,19 @@ def test_label_numbers_the_pieces_as_ndimage_does(diagonal):
         got, m = _label(mask, diagonal=diagonal)
         assert m == n and got.dtype == want.dtype
         np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("diagonal", [False, True])
+def test_label_sums_are_bincounts_and_the_boxes_find_objects(diagonal):
+    for _ in range(200):
+        shape = tuple(RNG.integers(1, 50, 2))
+        mask = ndi.gaussian_filter(RNG.random(shape), 1.5) > 0.5
+        # weights of magnitudes far apart: the sums' order shows
+        weights = (RNG.random(shape) * 10.0 ** RNG.integers(-3, 6, shape)).astype(np.float32)
+        labels, n = _label(mask, diagonal=diagonal)
+        got, m, sums, boxes = _label_sums(mask, weights, diagonal=diagonal, boxes=True)
+        np.testing.assert_array_equal(got, labels)
+        want = np.bincount(labels.ravel(), weights=weights.ravel(), minlength=n + 1)
+        assert m == n and sums[1:].tobytes() == want[1:].tobytes() and sums[0] == 0
+        for k, (rows, cols) in enumerate(ndi.find_objects(labels), start=1):
+            assert tuple(boxes[k]) == (rows.start, rows.stop - 1, cols.start, cols.stop - 1)
