@@ -105,8 +105,8 @@ def forest_loop(depth, shares, rows, cols, fx, fy, nodes, links, roots, out):
                 kind = links[node, 0]
                 if kind == LEAF:
                     break
-                ra = r + int(round(nodes[node, 3] * sy))
-                ca = c + int(round(nodes[node, 2] * sx))
+                ra = r + int(np.rint(nodes[node, 3] * sy))
+                ca = c + int(np.rint(nodes[node, 2] * sx))
                 inside = ra >= 0 and ca >= 0 and ra < h and ca < w
                 if kind >= 0:  # the first stage's share of class ``kind`` (0 outside)
                     v = shares[ra, ca, kind] if inside else np.float32(0.0)
@@ -116,8 +116,8 @@ def forest_loop(depth, shares, rows, cols, fx, fy, nodes, links, roots, out):
                         a = far
                     b = centre
                     if kind == DEPTH:
-                        rb = r + int(round(nodes[node, 5] * sy))
-                        cb = c + int(round(nodes[node, 4] * sx))
+                        rb = r + int(np.rint(nodes[node, 5] * sy))
+                        cb = c + int(np.rint(nodes[node, 4] * sx))
                         b = depth[rb, cb] if rb >= 0 and cb >= 0 and rb < h and cb < w else far
                         if b <= 0:
                             b = far

@@ -156,6 +156,29 @@ def _label_sums(mask: np.ndarray, weights: np.ndarray, diagonal: bool = False, b
     return (out, n, sums[: n + 1]) + ((box[: n + 1],) if boxes else ())
 
 
+def _thirds_table() -> np.ndarray:
+    """The 3 x 3 mean of a mask at a pixel from its neighbourhood's column counts a, b, c
+    (0..3; left, middle, right) at index 16 a + 4 b + c, rounded as SciPy's uniform_filter
+    rounds it: each column's count / 3 to float32, then their sum / 3 (all sums exact)."""
+    third = (np.arange(4) / 3.0).astype(np.float32).astype(float)
+    a, b, c = np.meshgrid(third, third, third, indexing="ij")
+    return ((a + b + c) / 3.0).astype(np.float32).ravel()
+
+
+_THIRDS = _thirds_table()
+
+
+def _mean3_of_mask(mask: np.ndarray) -> np.ndarray:
+    """``ndi.uniform_filter(mask.astype(np.float32), size=3, mode="constant")`` of a 2-D mask,
+    to the bit, looked up from the column counts (its running sums of 0s and 1s, and of the
+    thirds, are exact: a pixel's value depends on nothing else)."""
+    h, w = mask.shape
+    padded = np.zeros((h + 2, w + 2), dtype=np.uint8)
+    padded[1:-1, 1:-1] = mask
+    col = padded[:-2] + padded[1:-1] + padded[2:]  # (h, w + 2): each column's count
+    return _THIRDS[col[:, :-2] * 16 + col[:, 1:-1] * 4 + col[:, 2:]]
+
+
 class SegmentationError(ValueError):
     """No hand found in a frame (or none at the point given); the message says what was seen."""
 
@@ -398,6 +421,7 @@ class _Coarse:
         edge[m:-m, m:-m] = False
         self.border_contact = self.limb_mask & edge
         self._pixels: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._ends: dict[int, list] = {}
 
     def _classify(self, limbs: np.ndarray, intr: Intrinsics, p) -> np.ndarray:
         """The forest's classes of the limb pixels (``cls``, 0 elsewhere) and its hand and arm
@@ -434,8 +458,7 @@ class _Coarse:
         fx, fy = intr.fx / s, intr.fy / s
         first = pixel_forest().predict(d, rows + win[0].start, cols + win[1].start, fx, fy)
         raw[rows, cols] = first
-        weight = ndi.uniform_filter(asked.astype(np.float32), size=3, mode="constant")
-        weight = np.maximum(weight, 1e-6)[..., None]
+        weight = np.maximum(_mean3_of_mask(asked), np.float32(1e-6))[..., None]
         shares = ndi.uniform_filter(raw, size=(3, 3, 1), mode="constant") / weight
         # the second stage: where the first sees some hand, a forest that also reads the first
         # one's shares around the pixel (a held bottle is hand-like in depth, but the fingers
@@ -521,10 +544,16 @@ class _Coarse:
         top = ndi.maximum_filter(core_lab, size=size, mode="constant")
         core_lab[~core] = np.iinfo(core_lab.dtype).max
         bottom = ndi.minimum_filter(core_lab, size=size, mode="constant")
-        # each half-grid cell stands for its 2 x 2 pixels
-        top = np.repeat(np.repeat(top, 2, axis=0), 2, axis=1)[:h, :w]
-        bottom = np.repeat(np.repeat(bottom, 2, axis=0), 2, axis=1)[:h, :w]
-        return (lab > 0) & ((top == lab) | (bottom == lab))
+        # each half-grid cell stands for its 2 x 2 pixels (compared block by block)
+        h2, w2 = top.shape
+        blocks = lab
+        if (2 * h2, 2 * w2) != (h, w):
+            blocks = np.zeros((2 * h2, 2 * w2), dtype=lab.dtype)
+            blocks[:h, :w] = lab
+        blocks = blocks.reshape(h2, 2, w2, 2)
+        top, bottom = top[:, None, :, None], bottom[:, None, :, None]
+        body = (blocks > 0) & ((top == blocks) | (bottom == blocks))
+        return body.reshape(2 * h2, 2 * w2)[:h, :w]
 
     @cached_property
     def other_pieces(self) -> np.ndarray:
@@ -542,6 +571,28 @@ class _Coarse:
             vv, uu = np.nonzero(self.limbs[r0 : r1 + 1, c0 : c1 + 1] == limb)
             self._pixels[limb] = (vv + r0, uu + c0)
         return self._pixels[limb]
+
+    def limb_end(self, limb: int, intr: Intrinsics, reverse: bool = False):
+        """A limb's pixels, points, whether it touches a body or the image edge, and its hand
+        end (the index of the point farthest from its elbow side: where it touches, or else its
+        end farthest from the camera); ``reverse``: its elbow end (the point farthest from the
+        hand end). Worked out once for both tries of a limb."""
+        if limb not in self._ends:
+            vv, uu = self.pixels(limb)
+            pts = _coarse_points(self.d, vv, uu, intr, self.s)
+            anchor = self.body_contact[vv, uu] | self.border_contact[vv, uu]
+            if anchor.any():
+                a_ref = pts[anchor].mean(axis=0)
+            else:
+                # a free limb (a forearm ending mid-image, or a lone hand): arms mostly reach
+                # towards the camera, so the far end is the elbow side
+                a_ref = pts[np.argmax(pts[:, 2])]
+            tip_k = int(np.argmax(np.linalg.norm(pts - a_ref, axis=1)))
+            self._ends[limb] = [vv, uu, pts, bool(anchor.any()), tip_k, None]
+        end = self._ends[limb]
+        if reverse and end[5] is None:
+            end[5] = int(np.argmax(np.linalg.norm(end[2] - end[2][end[4]], axis=1)))
+        return (*end[:4], end[5] if reverse else end[4])
 
     def _values(self, limb: int) -> np.ndarray:
         return self.d[self.pixels(limb)]
@@ -614,20 +665,8 @@ def _find_hand(
     The elbow side is where the limb touches a body or leaves the image, or else its end
     farthest from the camera; ``reverse`` takes the other end instead (fingers that reach the
     image edge, an elbow nearer to the camera than the hand)."""
-    s = coarse.s
-    vv, uu = coarse.pixels(limb)
-    pts = _coarse_points(coarse.d, vv, uu, intr, s)
-    anchor = coarse.body_contact[vv, uu] | coarse.border_contact[vv, uu]
+    vv, uu, pts, attached, tip_k = coarse.limb_end(limb, intr, reverse)
     hl = p.hand_length_mm
-    if anchor.any():
-        a_ref = pts[anchor].mean(axis=0)
-    else:
-        # a free limb (a forearm ending mid-image, or a lone hand): arms mostly reach towards
-        # the camera, so the far end is the elbow side
-        a_ref = pts[np.argmax(pts[:, 2])]
-    if reverse:
-        a_ref = pts[np.argmax(np.linalg.norm(pts - a_ref, axis=1))]
-    tip_k = int(np.argmax(np.linalg.norm(pts - a_ref, axis=1)))
     tip = pts[tip_k]
     # from here on only what is connected to the tip within reach of the forearm window: an
     # arm bent back on itself (the upper arm beside the forearm) stays out
@@ -643,7 +682,7 @@ def _find_hand(
     dist_tip = np.linalg.norm(rel, axis=1)
     near = dist_tip <= p.max_reach * hl
     forearm = (dist_tip >= p.forearm_window[0] * hl) & (dist_tip <= p.forearm_window[1] * hl)
-    info: dict = {"attached": bool(anchor.any()), "forearm_points": int(forearm.sum())}
+    info: dict = {"attached": attached, "forearm_points": int(forearm.sum())}
     if forearm.sum() >= p.min_forearm_points:
         centre = pts[forearm].mean(axis=0)
         axis, elong = _principal_axis(pts[forearm])

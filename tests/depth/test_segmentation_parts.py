@@ -10,6 +10,7 @@ from handviz.depth.segmentation import (
     _holes,
     _label,
     _label_sums,
+    _mean3_of_mask,
     _median,
     _median3,
 )
@@ -96,3 +97,12 @@ def test_label_sums_are_bincounts_and_the_boxes_find_objects(diagonal):
         assert m == n and sums[1:].tobytes() == want[1:].tobytes() and sums[0] == 0
         for k, (rows, cols) in enumerate(ndi.find_objects(labels), start=1):
             assert tuple(boxes[k]) == (rows.start, rows.stop - 1, cols.start, cols.stop - 1)
+
+
+@pytest.mark.parametrize("density", [0.1, 0.5, 0.9])
+def test_mean3_of_a_mask_is_ndimages_uniform_filter(density):
+    for _ in range(200):
+        mask = RNG.random(RNG.integers(1, 40, 2)) < density
+        want = ndi.uniform_filter(mask.astype(np.float32), size=3, mode="constant")
+        got = _mean3_of_mask(mask)
+        assert got.dtype == want.dtype and got.tobytes() == want.tobytes()
