@@ -405,12 +405,13 @@ class _Coarse:
         self.pitch2 = self.mm_per_px * self.mm_per_px  # the area a coarse pixel sees
         self.body = body = self._body(lab, d, s * 2, f, p)
         limbs = surf & ~body
-        self.other = other = self._classify(limbs, intr, p)
+        # each piece's seen area in mm^2, and its box (first and last row and column)
+        pieces = _label_sums(limbs, self.pitch2, boxes=True)
+        self.other = other = self._classify(limbs, pieces[0], pieces[2], intr, p)
         self.limb_mask = limbs & ~other
-        # each limb's seen area in mm^2, and its box (first and last row and column)
-        self.limbs, self.n_limbs, self.limb_area, self.limb_boxes = _label_sums(
-            self.limb_mask, self.pitch2, boxes=True
-        )
+        if other.any():  # the limbs: the pieces less what the forest saw as other things
+            pieces = _label_sums(self.limb_mask, self.pitch2, boxes=True)
+        self.limbs, self.n_limbs, self.limb_area, self.limb_boxes = pieces
         # where a limb joins a body of the same surface, and where it leaves the image
         same_body = np.zeros_like(surf)
         for sl_a, sl_b in _DIRECT_NEIGHBOURS:
@@ -423,10 +424,13 @@ class _Coarse:
         self._pixels: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._ends: dict[int, list] = {}
 
-    def _classify(self, limbs: np.ndarray, intr: Intrinsics, p) -> np.ndarray:
+    def _classify(
+        self, limbs: np.ndarray, pieces: np.ndarray, area: np.ndarray, intr: Intrinsics, p
+    ) -> np.ndarray:
         """The forest's classes of the limb pixels (``cls``, 0 elsewhere) and its hand and arm
-        shares; returns the pixels of the objects and bodies it saw among the limbs (a held
-        bottle, a bowl, a head), which are not limbs.
+        shares (``pieces``: the limbs labelled, ``area`` each one's seen area); returns the
+        pixels of the objects and bodies it saw among the limbs (a held bottle, a bowl, a
+        head), which are not limbs.
 
         Only the limbs that could hold a hand are read, in the window around them, at every
         other pixel (a checkerboard); each pixel then takes the mean of the read ones in its
@@ -439,7 +443,6 @@ class _Coarse:
         self.arm_share = np.zeros(d.shape, dtype=np.float32)
         self.first_shares = np.zeros(d.shape + (5,), dtype=np.float32)
         self.context_mask = np.zeros(d.shape, dtype=bool)
-        pieces, n, area = _label_sums(limbs, pitch2)
         asked = limbs & (area >= 0.5 * p.min_hand_area_mm2)[pieces]
         if not asked.any():
             return np.zeros(d.shape, dtype=bool)
@@ -841,8 +844,13 @@ def _label_turn(coarse: _Coarse, vv, uu, along: np.ndarray, p) -> float | None:
 
 def _grown(mask: np.ndarray) -> np.ndarray:
     """``mask`` grown by 2 pixels in every direction (a 5 x 5 square), nothing beyond the array:
-    ``ndi.binary_dilation(mask, np.ones((5, 5)))`` in half its time."""
-    return ndi.maximum_filter(mask, size=5, mode="constant", cval=False)
+    ``ndi.binary_dilation(mask, np.ones((5, 5)))`` in a quarter of its time (rows, then
+    columns, of shifted copies)."""
+    h, w = mask.shape
+    padded = np.zeros((h + 4, w + 4), dtype=bool)
+    padded[2:-2, 2:-2] = mask
+    rows = padded[:-4] | padded[1:-3] | padded[2:-2] | padded[3:-1] | padded[4:]
+    return rows[:, :-4] | rows[:, 1:-3] | rows[:, 2:-2] | rows[:, 3:-1] | rows[:, 4:]
 
 
 def _with_small_pieces(
@@ -1215,8 +1223,11 @@ def _refine(frame: DepthFrame, coarse: _Coarse, found, p: SegmentationParams, in
     v0, u0 = r0 * s - half, c0 * s - half
     tw, aw = camera_to_world(tip), camera_to_world(axis)
     sel = np.empty((nr * s, nc * s), dtype=bool)
-    kv, ku = np.empty(sel.size, dtype=np.int64), np.empty(sel.size, dtype=np.int64)
-    world = np.empty((sel.size, 3))
+    most = (
+        int((np.isfinite(lo) & ~other).sum()) * s * s
+    )  # the pixels of the cells that can hold some
+    kv, ku = np.empty(most, dtype=np.int64), np.empty(most, dtype=np.int64)
+    world = np.empty((most, 3))
     reach2 = float((p.max_reach * p.hand_length_mm) ** 2)
     n = _hand_pixels_loop(np.ascontiguousarray(frame.depth), v0, u0, s, lo, hi, other,
                           float(intr.cx), float(intr.cy), float(intr.fx), float(intr.fy), tw, aw,
