@@ -590,11 +590,11 @@ class _Coarse:
                 # a free limb (a forearm ending mid-image, or a lone hand): arms mostly reach
                 # towards the camera, so the far end is the elbow side
                 a_ref = pts[np.argmax(pts[:, 2])]
-            tip_k = int(np.argmax(np.linalg.norm(pts - a_ref, axis=1)))
+            tip_k = int(np.argmax(_norms(pts - a_ref)))
             self._ends[limb] = [vv, uu, pts, bool(anchor.any()), tip_k, None]
         end = self._ends[limb]
         if reverse and end[5] is None:
-            end[5] = int(np.argmax(np.linalg.norm(end[2] - end[2][end[4]], axis=1)))
+            end[5] = int(np.argmax(_norms(end[2] - end[2][end[4]])))
         return (*end[:4], end[5] if reverse else end[4])
 
     def _values(self, limb: int) -> np.ndarray:
@@ -604,7 +604,7 @@ class _Coarse:
         """How far (mm) a limb's nearest pixel is from a camera-frame point."""
         vv, uu = self.pixels(limb)
         pts = _coarse_points(self.d, vv, uu, intr, self.s)
-        return float(np.linalg.norm(pts - point, axis=1).min())
+        return float(_norms(pts - point).min())
 
     def nearest(self, limb: int) -> float:
         """The nearest depth of a limb."""
@@ -622,6 +622,12 @@ class _Coarse:
 def _dot(points: np.ndarray, v: np.ndarray) -> np.ndarray:
     """points (n, 3) . v (3,), without BLAS (whose threads stall on a busy machine)."""
     return points[:, 0] * v[0] + points[:, 1] * v[1] + points[:, 2] * v[2]
+
+
+def _norms(points: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(points, axis=1)`` of real (n, 3) points: the same sums, without its
+    copy and checks."""
+    return np.sqrt(np.add.reduce(points * points, axis=1))
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -673,7 +679,7 @@ def _find_hand(
     tip = pts[tip_k]
     # from here on only what is connected to the tip within reach of the forearm window: an
     # arm bent back on itself (the upper arm beside the forearm) stays out
-    ball = np.linalg.norm(pts - tip, axis=1) <= p.forearm_window[1] * p.hand_length_mm
+    ball = _norms(pts - tip) <= p.forearm_window[1] * p.hand_length_mm
     v_lo, u_lo = vv.min(), uu.min()
     img = np.zeros((vv.max() - v_lo + 1, uu.max() - u_lo + 1), dtype=bool)
     img[vv[ball] - v_lo, uu[ball] - u_lo] = True
@@ -682,7 +688,7 @@ def _find_hand(
     same = piece == piece[tip_k]
     vv, uu, pts = vv[same], uu[same], pts[same]
     rel = pts - tip
-    dist_tip = np.linalg.norm(rel, axis=1)
+    dist_tip = _norms(rel)
     near = dist_tip <= p.max_reach * hl
     forearm = (dist_tip >= p.forearm_window[0] * hl) & (dist_tip <= p.forearm_window[1] * hl)
     info: dict = {"attached": attached, "forearm_points": int(forearm.sum())}
@@ -702,7 +708,7 @@ def _find_hand(
         rel = pts - tip
         along = _dot(rel, axis)  # <= 0 towards the forearm
         across = rel - along[:, None] * axis
-        prof = near & (np.linalg.norm(across, axis=1) <= p.max_half_span * hl)
+        prof = near & (_norms(across) <= p.max_half_span * hl)
         # sideways across the arm as the camera sees it: perpendicular to axis and view ray
         side_dir = _cross(axis, tip / np.linalg.norm(tip))
         side_dir /= max(np.linalg.norm(side_dir), 1e-9)
@@ -923,7 +929,7 @@ def _with_small_pieces(
     ok = (
         ((opts[:, 2] <= z_far) | (finger_sized & (opts[:, 2] <= z_far + p.piece_behind_mm)))
         & (_dot(rel, axis) >= cut_at)
-        & (np.linalg.norm(rel, axis=1) <= p.max_reach * p.hand_length_mm)
+        & (_norms(rel) <= p.max_reach * p.hand_length_mm)
         # nor what the forest is sure is arm (a forearm split from the hand by a depth jump)
         & (coarse.arm_share[ov, ou] - coarse.hand_share[ov, ou] <= p.sure_arm_lead)
     )
@@ -1070,7 +1076,7 @@ def segment_hands(
             tried.append({"limb_depth_mm": round(coarse.limb_depth[limb]), **info})
             if point is not None and len(found[2]):
                 # pointed at: the try whose hand part holds the point wins, whatever its score
-                gap = float(np.linalg.norm(found[2] - point, axis=1).min())
+                gap = float(_norms(found[2] - point).min())
                 info = {k: v for k, v in info.items() if k != "rejected"}
                 info["score"] = -gap
             if "rejected" not in info:

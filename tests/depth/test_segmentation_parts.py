@@ -14,6 +14,7 @@ from handviz.depth.segmentation import (
     _mean3_of_mask,
     _median,
     _median3,
+    _norms,
 )
 
 RNG = np.random.default_rng(12)
@@ -160,3 +161,9 @@ def test_hand_pixels_loop_is_refines_numpy_pass():
         np.testing.assert_array_equal(ku[:n], want[2])
         assert world[:n].tobytes() == want[3].tobytes()
     assert np.mean(np.array(kept) > 0) > 0.5  # most draws keep some pixels
+
+
+def test_norms_are_numpys():
+    for _ in range(100):
+        points = RNG.normal(0, 10.0 ** RNG.integers(-2, 4), (RNG.integers(1, 300), 3))
+        assert _norms(points).tobytes() == np.linalg.norm(points, axis=1).tobytes()
