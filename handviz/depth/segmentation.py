@@ -68,7 +68,7 @@ _DIRECT_NEIGHBOURS = [
 def _label_loop(mask, diagonal, weights, out, parent, sums, boxes):
     """``ndimage.label`` of a uint8 (H, W) mask into ``out``, numbered alike (pieces in the
     order of their first pixel, row-major): 4-connected, or 8- with ``diagonal``; returns the
-    number of pieces. ``parent`` holds at least H * W // 2 + 2 provisional numbers. If
+    number of pieces. ``parent`` holds H * W + 1 provisional numbers (one a pixel). If
     ``sums`` is not empty, sums[k] += each of piece k's ``weights``, row-major (as
     ``np.bincount`` adds them); if ``boxes`` is not empty, boxes[k] = its first and last row and
     column."""
@@ -137,7 +137,7 @@ def _label(mask: np.ndarray, diagonal: bool = False) -> tuple[np.ndarray, int]:
     as ``ndimage.label`` numbers them (int32), and n: in half its time."""
     mask = np.ascontiguousarray(mask, dtype=np.bool_).view(np.uint8)
     out = np.empty(mask.shape, dtype=np.int32)
-    parent = np.empty(mask.size // 2 + 2, dtype=np.int32)
+    parent = np.empty(mask.size + 1, dtype=np.int32)
     n = _label_loop(mask, diagonal, _NO_WEIGHTS, out, parent, _NO_SUMS, _NO_BOXES)
     return out, int(n)
 
@@ -148,7 +148,7 @@ def _label_sums(mask: np.ndarray, weights: np.ndarray, diagonal: bool = False, b
     and with ``boxes`` each piece's (first row, last row, first column, last column)."""
     mask = np.ascontiguousarray(mask, dtype=np.bool_).view(np.uint8)
     out = np.empty(mask.shape, dtype=np.int32)
-    size = mask.size // 2 + 2
+    size = mask.size + 1
     sums = np.zeros(size)
     box = np.empty((size, 4), dtype=np.int32) if boxes else _NO_BOXES
     weights = np.ascontiguousarray(weights, dtype=np.float32)
