@@ -1159,42 +1159,6 @@ def _nothing_seen(frame, coarse: _Coarse, tried: list, p, near) -> str:
     )
 
 
-@numba.njit(cache=True, nogil=True)
-def _hand_pixels_loop(depth, v0, u0, s, lo, hi, other, cx, cy, fx, fy, tw, aw, cut_at, reach2,
-                      sel, kv, ku, world):  # fmt: skip
-    """:func:`_refine`'s full-resolution pass over the cells (nr, nc) of s x s pixels whose
-    first is image pixel (v0, u0): ``sel`` the pixels whose depth is within their cell's
-    [lo, hi] and not in an ``other`` cell, on the hand's side of the cut (world ``tip`` and
-    ``axis`` tw, aw; ``cut_at``) and within reach (squared, ``reach2``); their rows, columns
-    (kv, ku) and world points, row-major; returns how many. The same arithmetic as NumPy's."""
-    h, w = depth.shape
-    nr, nc = lo.shape
-    n = 0
-    for i in range(nr * s):
-        v = v0 + i
-        for j in range(nc * s):
-            sel[i, j] = False
-            u = u0 + j
-            if v < 0 or u < 0 or v >= h or u >= w:
-                continue
-            z = depth[v, u]
-            cr, cc = i // s, j // s
-            if not (z >= lo[cr, cc] and z <= hi[cr, cc]) or other[cr, cc]:
-                continue
-            zc = np.float64(z)
-            wx = (j + (u0 - cx)) * zc / fx
-            wy = (i + (v0 - cy)) * zc / -fy
-            wz = -zc
-            dx, dy, dz = wx - tw[0], wy - tw[1], wz - tw[2]
-            near = dx * dx + dy * dy + dz * dz <= reach2
-            if dx * aw[0] + dy * aw[1] + dz * aw[2] >= cut_at and near:
-                sel[i, j] = True
-                kv[n], ku[n] = i, j
-                world[n, 0], world[n, 1], world[n, 2] = wx, wy, wz
-                n += 1
-    return n
-
-
 def _refine(frame: DepthFrame, coarse: _Coarse, found, p: SegmentationParams, info: dict):
     """The hand's full-resolution pixels from its coarse pixels and cut.
 
@@ -1216,6 +1180,14 @@ def _refine(frame: DepthFrame, coarse: _Coarse, found, p: SegmentationParams, in
     lo = ndi.minimum_filter(z, size=3, mode="constant", cval=np.inf) - m
     z[np.isinf(z)] = -np.inf
     hi = ndi.maximum_filter(z, size=3, mode="constant", cval=-np.inf) + m
+    # the cells' pixels (zero outside the image), each compared with its cell's depth range
+    v0, u0 = r0 * s - half, c0 * s - half
+    crop = np.zeros((nr * s, nc * s), dtype=np.float32)
+    a0, a1 = max(v0, 0), min(v0 + nr * s, h)
+    b0, b1 = max(u0, 0), min(u0 + nc * s, w)
+    crop[a0 - v0 : a1 - v0, b0 - u0 : b1 - u0] = frame.depth[a0:a1, b0:b1]
+    cells = crop.reshape(nr, s, nc, s)
+    cand = (cells >= lo[:, None, :, None]) & (cells <= hi[:, None, :, None])
     # not in the cells of other things: an object or a body the forest saw there (a bottle at
     # the fingers' depth)
     cls = np.zeros((nr, nc), dtype=np.uint8)
@@ -1224,36 +1196,37 @@ def _refine(frame: DepthFrame, coarse: _Coarse, found, p: SegmentationParams, in
     cls[ra0 - r0 : ra1 - r0, ca0 - c0 : ca1 - c0] = coarse.cls[ra0:ra1, ca0:ca1]
     other = (cls == OBJECT) | (cls == BODY)
     other[vv - r0, uu - c0] = False
-    # the cells' pixels, each compared with its cell's depth range, and the cut tested on their
-    # world coordinates (the camera-to-world flip keeps dot products)
-    v0, u0 = r0 * s - half, c0 * s - half
+    cand &= ~other[:, None, :, None]
+    cv, cu = np.nonzero(cand.reshape(nr * s, nc * s))
+    # world coordinates, and the cut tested there (the camera-to-world flip keeps dot products)
+    zc = crop[cv, cu].astype(float)
+    wx = (cu + (u0 - intr.cx)) * zc / intr.fx
+    wy = (cv + (v0 - intr.cy)) * zc / -intr.fy
+    wz = -zc
     tw, aw = camera_to_world(tip), camera_to_world(axis)
-    sel = np.empty((nr * s, nc * s), dtype=bool)
-    most = (
-        int((np.isfinite(lo) & ~other).sum()) * s * s
-    )  # the pixels of the cells that can hold some
-    kv, ku = np.empty(most, dtype=np.int64), np.empty(most, dtype=np.int64)
-    world = np.empty((most, 3))
-    reach2 = float((p.max_reach * p.hand_length_mm) ** 2)
-    n = _hand_pixels_loop(np.ascontiguousarray(frame.depth), v0, u0, s, lo, hi, other,
-                          float(intr.cx), float(intr.cy), float(intr.fx), float(intr.fy), tw, aw,
-                          float(cut_at), reach2, sel, kv, ku, world)  # fmt: skip
-    kv, ku, world = kv[:n], ku[:n], world[:n]
+    dx, dy, dz = wx - tw[0], wy - tw[1], wz - tw[2]
+    keep = (dx * aw[0] + dy * aw[1] + dz * aw[2] >= cut_at) & (
+        dx * dx + dy * dy + dz * dz <= (p.max_reach * p.hand_length_mm) ** 2
+    )
+    idx = np.flatnonzero(keep)
+    kv, ku = cv[idx], cu[idx]
+    sel = np.zeros((nr * s, nc * s), dtype=bool)
+    sel[kv, ku] = True
     # only the pieces that hold a pixel the coarse search called hand
-    labels, n_pieces = _label(sel)
-    good = np.zeros(n_pieces + 1, dtype=bool)
+    labels, _ = _label(sel)
+    good = np.zeros(labels.max() + 1, dtype=bool)
     good[labels[(vv - r0) * s + half, (uu - c0) * s + half]] = True
     good[0] = False
     fine = good[labels[kv, ku]]
     if not fine.any():
         raise SegmentationError(f"frame {frame.index}: the hand found on the coarse grid is empty")
     sel[kv[~fine], ku[~fine]] = False
-    points = world[fine]  # row-major, like the image
-    rows, cols = kv[fine], ku[fine]
+    idx = idx[fine]
+    points = np.empty((len(idx), 3))  # row-major, like the image
+    points[:, 0], points[:, 1], points[:, 2] = wx[idx], wy[idx], wz[idx]
+    rows, cols = cv[idx], cu[idx]
     r_lo, r_hi, c_lo, c_hi = int(rows[0]), int(rows[-1]) + 1, int(cols.min()), int(cols.max()) + 1
-    # (the hand's pixels are in the image: their depths are within the margin of the hand's)
-    in_image = frame.depth[r_lo + v0 : r_hi + v0, c_lo + u0 : c_hi + u0]
-    crop_depth = np.where(sel[r_lo:r_hi, c_lo:c_hi], in_image, np.float32(0))
+    crop_depth = np.where(sel[r_lo:r_hi, c_lo:c_hi], crop[r_lo:r_hi, c_lo:c_hi], np.float32(0))
     bbox = (c_lo + u0, r_lo + v0, c_hi + u0, r_hi + v0)
     cut_point = tip + cut_at * axis if np.isfinite(cut_at) else None
     info.update(

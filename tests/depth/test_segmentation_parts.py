@@ -7,7 +7,6 @@ from scipy import ndimage as ndi
 from handviz.depth.segmentation import (
     _cross,
     _grown,
-    _hand_pixels_loop,
     _holes,
     _label,
     _label_sums,
@@ -108,59 +107,6 @@ def test_mean3_of_a_mask_is_ndimages_uniform_filter(density):
         want = ndi.uniform_filter(mask.astype(np.float32), size=3, mode="constant")
         got = _mean3_of_mask(mask)
         assert got.dtype == want.dtype and got.tobytes() == want.tobytes()
-
-
-def _hand_pixels_numpy(depth, v0, u0, s, lo, hi, other, cx, cy, fx, fy, tw, aw, cut_at, reach2):
-    """What _hand_pixels_loop replaced: _refine's NumPy pass (crop, cells, nonzero, cut)."""
-    (h, w), (nr, nc) = depth.shape, lo.shape
-    crop = np.zeros((nr * s, nc * s), dtype=np.float32)
-    a0, a1, b0, b1 = max(v0, 0), min(v0 + nr * s, h), max(u0, 0), min(u0 + nc * s, w)
-    crop[a0 - v0 : a1 - v0, b0 - u0 : b1 - u0] = depth[a0:a1, b0:b1]
-    cells = crop.reshape(nr, s, nc, s)
-    cand = (cells >= lo[:, None, :, None]) & (cells <= hi[:, None, :, None])
-    cand &= ~other[:, None, :, None]
-    cv, cu = np.nonzero(cand.reshape(nr * s, nc * s))
-    zc = crop[cv, cu].astype(float)
-    wx = (cu + (u0 - cx)) * zc / fx
-    wy = (cv + (v0 - cy)) * zc / -fy
-    wz = -zc
-    dx, dy, dz = wx - tw[0], wy - tw[1], wz - tw[2]
-    keep = (dx * aw[0] + dy * aw[1] + dz * aw[2] >= cut_at) & (
-        dx * dx + dy * dy + dz * dz <= reach2
-    )
-    sel = np.zeros((nr * s, nc * s), dtype=bool)
-    sel[cv[keep], cu[keep]] = True
-    return sel, cv[keep], cu[keep], np.stack([wx[keep], wy[keep], wz[keep]], axis=1)
-
-
-def test_hand_pixels_loop_is_refines_numpy_pass():
-    h, w, s = 60, 80, 4
-    kept = []
-    for _ in range(60):
-        depth = RNG.uniform(300, 900, (h, w)).astype(np.float32)
-        depth[RNG.random((h, w)) < 0.1] = 0
-        nr, nc = RNG.integers(2, 12, 2)
-        v0, u0 = (int(x) for x in RNG.integers(-10, 50, 2))  # some cells off the image
-        centre = RNG.uniform(400, 800, (nr, nc)).astype(np.float32)
-        lo, hi = centre - np.float32(60), centre + np.float32(60)
-        lo[RNG.random((nr, nc)) < 0.2] = np.inf  # cells without a hand pixel near
-        other = RNG.random((nr, nc)) < 0.1
-        axis = RNG.normal(size=3)
-        tip = np.array([0.0, 0.0, -600.0]) + RNG.normal(0, 100, 3)
-        cut_at = float(RNG.choice([-np.inf, RNG.normal(0, 100)]))
-        args = (v0, u0, s, lo, hi, other, 41.3, 29.7, 140.0, 141.0, tip,
-                axis / np.linalg.norm(axis), cut_at, float(RNG.uniform(1e4, 3e5)))  # fmt: skip
-        sel = np.empty((nr * s, nc * s), dtype=bool)
-        kv, ku = np.empty(sel.size, dtype=np.int64), np.empty(sel.size, dtype=np.int64)
-        world = np.empty((sel.size, 3))
-        n = _hand_pixels_loop(depth, *args, sel, kv, ku, world)
-        want = _hand_pixels_numpy(depth, *args)
-        kept.append(n)
-        np.testing.assert_array_equal(sel, want[0])
-        np.testing.assert_array_equal(kv[:n], want[1])
-        np.testing.assert_array_equal(ku[:n], want[2])
-        assert world[:n].tobytes() == want[3].tobytes()
-    assert np.mean(np.array(kept) > 0) > 0.5  # most draws keep some pixels
 
 
 def test_norms_are_numpys():
