@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy import ndimage as ndi
 
-from handviz.depth.classifier import FOREST_FILE, PixelForest, forest_loop, shipped_forest
+from handviz.depth.classifier import FOREST_FILE, PixelForest, shipped_forest
 from handviz.depth.labels import OBJECT
 
 if TYPE_CHECKING:  # the coarse analysis of a frame, made by segmentation
@@ -141,10 +141,7 @@ def fine_mask(
     t = max(1, int(np.ceil(np.sqrt(len(r) / budget))))  # read every t-th pixel each way
     asked = (r % t == t // 2) & (c % t == t // 2)
     ra, ca = r[asked], c[asked]
-    out = np.empty((len(ra), len(forest.classes)), dtype=np.float32)
-    forest_loop(d, shares, ra.astype(np.int64), ca.astype(np.int64), float(fx), float(fy),
-                forest.offsets, forest.channels, forest.feature, forest.threshold, forest.left,
-                forest.right, forest.value, forest.roots, out)  # fmt: skip
+    out = forest.predict(d, ra, ca, fx, fy, shares)
     # each pixel: the mean of the read ones in its block and the 8 around it
     gh, gw = d.shape[0] // t + 1, d.shape[1] // t + 1
     read = np.zeros((gh, gw), dtype=np.float32)

@@ -43,6 +43,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
+import numba
 import numpy as np
 from scipy import ndimage as ndi
 
@@ -53,9 +54,6 @@ from handviz.depth.frames import DepthFrame
 from handviz.depth.labels import ARM, BODY, HAND, OBJECT
 from handviz.depth.planes import supporting_planes
 
-_CROSS = ndi.generate_binary_structure(2, 1)
-_SQUARE = ndi.generate_binary_structure(2, 2)
-_SQUARE_5 = np.ones((5, 5), dtype=bool)
 # (pixel, its neighbour) slice pairs for the 4 direct neighbours
 _DIRECT_NEIGHBOURS = [
     (
@@ -67,6 +65,121 @@ _DIRECT_NEIGHBOURS = [
     )
     for dv, du in ((-1, 0), (0, -1), (0, 1), (1, 0))
 ]
+
+
+@numba.njit(cache=True, nogil=True)
+def _label_loop(mask, diagonal, weights, out, parent, sums, boxes):
+    """``ndimage.label`` of a uint8 (H, W) mask into ``out``, numbered alike (pieces in the
+    order of their first pixel, row-major): 4-connected, or 8- with ``diagonal``; returns the
+    number of pieces. ``parent`` holds H * W + 1 provisional numbers (one a pixel). If
+    ``sums`` is not empty, sums[k] += each of piece k's ``weights``, row-major (as
+    ``np.bincount`` adds them); if ``boxes`` is not empty, boxes[k] = its first and last row and
+    column."""
+    h, w = mask.shape
+    n = 0
+    for r in range(h):
+        for c in range(w):
+            if mask[r, c] == 0:
+                out[r, c] = 0
+                continue
+            # the neighbours seen before: left, up, and up-left and up-right if diagonal
+            lab = 0
+            for k in range(4 if diagonal else 2):
+                rr = r if k == 0 else r - 1
+                cc = c - 1 if k == 0 or k == 2 else (c if k == 1 else c + 1)
+                if rr < 0 or cc < 0 or cc >= w or out[rr, cc] == 0:
+                    continue
+                root = out[rr, cc]
+                while parent[root] != root:
+                    root = parent[root]
+                if lab == 0:
+                    lab = root
+                elif root < lab:  # the smaller number is the root of the two
+                    parent[lab] = root
+                    lab = root
+                elif root > lab:
+                    parent[root] = lab
+            if lab == 0:
+                n += 1
+                parent[n] = n
+                lab = n
+            out[r, c] = lab
+    # a piece's root is its smallest provisional number, its first pixel's: numbered in that
+    # order (a non-root's parent is smaller, so it is numbered by then)
+    count = 0
+    for k in range(1, n + 1):
+        if parent[k] == k:
+            count += 1
+            parent[k] = -count
+        else:
+            parent[k] = parent[parent[k]]
+    for k in range(1, count + 1 if boxes.shape[0] else 1):
+        boxes[k, 0], boxes[k, 1], boxes[k, 2], boxes[k, 3] = h, -1, w, -1
+    for r in range(h):
+        for c in range(w):
+            if out[r, c] > 0:
+                k = -parent[out[r, c]]
+                out[r, c] = k
+                if sums.shape[0]:
+                    sums[k] += weights[r, c]
+                if boxes.shape[0]:
+                    boxes[k, 0] = min(boxes[k, 0], r)
+                    boxes[k, 1] = max(boxes[k, 1], r)
+                    boxes[k, 2] = min(boxes[k, 2], c)
+                    boxes[k, 3] = max(boxes[k, 3], c)
+    return count
+
+
+_NO_WEIGHTS = np.zeros((0, 0), dtype=np.float32)
+_NO_SUMS = np.zeros(0)
+_NO_BOXES = np.zeros((0, 4), dtype=np.int32)
+
+
+def _label(mask: np.ndarray, diagonal: bool = False) -> tuple[np.ndarray, int]:
+    """The 4-connected (or with ``diagonal`` 8-connected) pieces of a 2-D mask, numbered 1..n
+    as ``ndimage.label`` numbers them (int32), and n: in half its time."""
+    mask = np.ascontiguousarray(mask, dtype=np.bool_).view(np.uint8)
+    out = np.empty(mask.shape, dtype=np.int32)
+    parent = np.empty(mask.size + 1, dtype=np.int32)
+    n = _label_loop(mask, diagonal, _NO_WEIGHTS, out, parent, _NO_SUMS, _NO_BOXES)
+    return out, int(n)
+
+
+def _label_sums(mask: np.ndarray, weights: np.ndarray, diagonal: bool = False, boxes: bool = False):
+    """:func:`_label` and each piece's sum of ``weights`` (float32, the mask's
+    shape), (n + 1,) with 0 for the background (``np.bincount``'s sums of its pieces' weights),
+    and with ``boxes`` each piece's (first row, last row, first column, last column)."""
+    mask = np.ascontiguousarray(mask, dtype=np.bool_).view(np.uint8)
+    out = np.empty(mask.shape, dtype=np.int32)
+    size = mask.size + 1
+    sums = np.zeros(size)
+    box = np.empty((size, 4), dtype=np.int32) if boxes else _NO_BOXES
+    weights = np.ascontiguousarray(weights, dtype=np.float32)
+    n = int(_label_loop(mask, diagonal, weights, out, np.empty(size, np.int32), sums, box))
+    return (out, n, sums[: n + 1]) + ((box[: n + 1],) if boxes else ())
+
+
+def _thirds_table() -> np.ndarray:
+    """The 3 x 3 mean of a mask at a pixel from its neighbourhood's column counts a, b, c
+    (0..3; left, middle, right) at index 16 a + 4 b + c, rounded as SciPy's uniform_filter
+    rounds it: each column's count / 3 to float32, then their sum / 3 (all sums exact)."""
+    third = (np.arange(4) / 3.0).astype(np.float32).astype(float)
+    a, b, c = np.meshgrid(third, third, third, indexing="ij")
+    return ((a + b + c) / 3.0).astype(np.float32).ravel()
+
+
+_THIRDS = _thirds_table()
+
+
+def _mean3_of_mask(mask: np.ndarray) -> np.ndarray:
+    """``ndi.uniform_filter(mask.astype(np.float32), size=3, mode="constant")`` of a 2-D mask,
+    to the bit, looked up from the column counts (its running sums of 0s and 1s, and of the
+    thirds, are exact: a pixel's value depends on nothing else)."""
+    h, w = mask.shape
+    padded = np.zeros((h + 2, w + 2), dtype=np.uint8)
+    padded[1:-1, 1:-1] = mask
+    col = padded[:-2] + padded[1:-1] + padded[2:]  # (h, w + 2): each column's count
+    return _THIRDS[col[:, :-2] * 16 + col[:, 1:-1] * 4 + col[:, 2:]]
 
 
 class SegmentationError(ValueError):
@@ -323,15 +436,20 @@ class _Coarse:
             supporting_planes(d, valid, intr, s, **p.plane_options()) if on else valid & False
         )
         surf &= ~self.planes
-        self.surfaces, self.n_surfaces = ndi.label(surf, structure=_CROSS)
+        self.surfaces, self.n_surfaces = _label(surf)
         lab = self.surfaces
         f = 0.5 * (intr.fx + intr.fy)
         self.mm_per_px = d * np.float32(s / f)  # the coarse pixel pitch at each depth
+        self.pitch2 = self.mm_per_px * self.mm_per_px  # the area a coarse pixel sees
         self.body = body = self._body(lab, d, s * 2, f, p)
         limbs = surf & ~body
-        self.other = other = self._classify(limbs, intr, p)
+        # each piece's seen area in mm^2, and its box (first and last row and column)
+        pieces = _label_sums(limbs, self.pitch2, boxes=True)
+        self.other = other = self._classify(limbs, pieces[0], pieces[2], intr, p)
         self.limb_mask = limbs & ~other
-        self.limbs, self.n_limbs = ndi.label(self.limb_mask, structure=_CROSS)
+        if other.any():  # the limbs: the pieces less what the forest saw as other things
+            pieces = _label_sums(self.limb_mask, self.pitch2, boxes=True)
+        self.limbs, self.n_limbs, self.limb_area, self.limb_boxes = pieces
         # where a limb joins a body of the same surface, and where it leaves the image
         same_body = np.zeros_like(surf)
         for sl_a, sl_b in _DIRECT_NEIGHBOURS:
@@ -341,31 +459,28 @@ class _Coarse:
         edge = np.ones_like(surf)
         edge[m:-m, m:-m] = False
         self.border_contact = self.limb_mask & edge
-        # limb sizes: seen area in mm^2
-        pitch = self.mm_per_px
-        self.limb_area = np.bincount(
-            self.limbs.ravel(), weights=(pitch * pitch).ravel(), minlength=self.n_limbs + 1
-        )
-        self.limb_slices = ndi.find_objects(self.limbs)
+        self._pixels: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._ends: dict[int, list] = {}
 
-    def _classify(self, limbs: np.ndarray, intr: Intrinsics, p) -> np.ndarray:
+    def _classify(
+        self, limbs: np.ndarray, pieces: np.ndarray, area: np.ndarray, intr: Intrinsics, p
+    ) -> np.ndarray:
         """The forest's classes of the limb pixels (``cls``, 0 elsewhere) and its hand and arm
-        shares; returns the pixels of the objects and bodies it saw among the limbs (a held
-        bottle, a bowl, a head), which are not limbs.
+        shares (``pieces``: the limbs labelled, ``area`` each one's seen area); returns the
+        pixels of the objects and bodies it saw among the limbs (a held bottle, a bowl, a
+        head), which are not limbs.
 
         Only the limbs that could hold a hand are read, in the window around them, at every
         other pixel (a checkerboard); each pixel then takes the mean of the read ones in its
         3 x 3 neighbourhood, so that single pixels the forest got wrong (noise on a real palm)
         make no holes either."""
         d, s = self.d, self.s
-        pitch2 = self.mm_per_px * self.mm_per_px
+        pitch2 = self.pitch2
         self.cls = np.zeros(d.shape, dtype=np.uint8)
         self.hand_share = np.zeros(d.shape, dtype=np.float32)
         self.arm_share = np.zeros(d.shape, dtype=np.float32)
         self.first_shares = np.zeros(d.shape + (5,), dtype=np.float32)
         self.context_mask = np.zeros(d.shape, dtype=bool)
-        pieces, n = ndi.label(limbs, structure=_CROSS)
-        area = np.bincount(pieces.ravel(), weights=pitch2.ravel(), minlength=n + 1)
         asked = limbs & (area >= 0.5 * p.min_hand_area_mm2)[pieces]
         if not asked.any():
             return np.zeros(d.shape, dtype=bool)
@@ -375,17 +490,16 @@ class _Coarse:
                slice(max(cols.min() - 1, 0), min(cols.max() + 2, w)))  # fmt: skip
         asked, limbs_w = asked[win], limbs[win]
         read = asked.copy()  # the limbs read (the checkerboard's pixels and the others)
-        if p.classify_checkerboard:
-            grid = np.add.outer(np.arange(win[0].start, win[0].stop), np.arange(win[1].start,
-                                win[1].stop)) % 2 == 0  # fmt: skip
-            asked &= grid
+        if p.classify_checkerboard:  # the pixels whose row + column is even
+            odd = (win[0].start + win[1].start) % 2
+            asked[0::2, 1 - odd :: 2] = False
+            asked[1::2, odd::2] = False
         rows, cols = np.nonzero(asked)
         raw = np.zeros(asked.shape + (5,), dtype=np.float32)
         fx, fy = intr.fx / s, intr.fy / s
         first = pixel_forest().predict(d, rows + win[0].start, cols + win[1].start, fx, fy)
         raw[rows, cols] = first
-        weight = ndi.uniform_filter(asked.astype(np.float32), size=3, mode="constant")
-        weight = np.maximum(weight, 1e-6)[..., None]
+        weight = np.maximum(_mean3_of_mask(asked), np.float32(1e-6))[..., None]
         shares = ndi.uniform_filter(raw, size=(3, 3, 1), mode="constant") / weight
         # the second stage: where the first sees some hand, a forest that also reads the first
         # one's shares around the pixel (a held bottle is hand-like in depth, but the fingers
@@ -419,9 +533,8 @@ class _Coarse:
         # of (a few pixels of one inside a palm are noise; a real palm, flat as a box, can
         # look a little like one to it)
         other = (cls == OBJECT) | (cls == BODY)
-        pieces, n = ndi.label(other, structure=_SQUARE)
+        pieces, n, area = _label_sums(other, pitch2[win], diagonal=True)
         if n:
-            area = np.bincount(pieces.ravel(), weights=pitch2[win].ravel(), minlength=n + 1)
             sure = np.maximum(shares[..., OBJECT], shares[..., BODY]).ravel()
             count = np.maximum(np.bincount(pieces.ravel(), minlength=n + 1), 1)
             mean = np.bincount(pieces.ravel(), weights=sure, minlength=n + 1) / count
@@ -472,30 +585,64 @@ class _Coarse:
         top = ndi.maximum_filter(core_lab, size=size, mode="constant")
         core_lab[~core] = np.iinfo(core_lab.dtype).max
         bottom = ndi.minimum_filter(core_lab, size=size, mode="constant")
-        # each half-grid cell stands for its 2 x 2 pixels
-        top = np.repeat(np.repeat(top, 2, axis=0), 2, axis=1)[:h, :w]
-        bottom = np.repeat(np.repeat(bottom, 2, axis=0), 2, axis=1)[:h, :w]
-        return (lab > 0) & ((top == lab) | (bottom == lab))
+        # each half-grid cell stands for its 2 x 2 pixels (compared block by block)
+        h2, w2 = top.shape
+        blocks = lab
+        if (2 * h2, 2 * w2) != (h, w):
+            blocks = np.zeros((2 * h2, 2 * w2), dtype=lab.dtype)
+            blocks[:h, :w] = lab
+        blocks = blocks.reshape(h2, 2, w2, 2)
+        top, bottom = top[:, None, :, None], bottom[:, None, :, None]
+        body = (blocks > 0) & ((top == blocks) | (bottom == blocks))
+        return body.reshape(2 * h2, 2 * w2)[:h, :w]
 
     @cached_property
     def other_pieces(self) -> np.ndarray:
         """The objects and bodies the forest took out of the limbs, labelled piece by piece."""
-        return ndi.label(self.other, structure=_SQUARE)[0]
+        return _label(self.other, diagonal=True)[0]
 
     @cached_property
     def other_slices(self) -> list:
         return ndi.find_objects(self.other_pieces)
 
+    def pixels(self, limb: int) -> tuple[np.ndarray, np.ndarray]:
+        """A limb's coarse pixels (rows, cols), row-major (found once; do not change them)."""
+        if limb not in self._pixels:
+            r0, r1, c0, c1 = self.limb_boxes[limb]
+            vv, uu = np.nonzero(self.limbs[r0 : r1 + 1, c0 : c1 + 1] == limb)
+            self._pixels[limb] = (vv + r0, uu + c0)
+        return self._pixels[limb]
+
+    def limb_end(self, limb: int, intr: Intrinsics, reverse: bool = False):
+        """A limb's pixels, points, whether it touches a body or the image edge, and its hand
+        end (the index of the point farthest from its elbow side: where it touches, or else its
+        end farthest from the camera); ``reverse``: its elbow end (the point farthest from the
+        hand end). Worked out once for both tries of a limb."""
+        if limb not in self._ends:
+            vv, uu = self.pixels(limb)
+            pts = _coarse_points(self.d, vv, uu, intr, self.s)
+            anchor = self.body_contact[vv, uu] | self.border_contact[vv, uu]
+            if anchor.any():
+                a_ref = pts[anchor].mean(axis=0)
+            else:
+                # a free limb (a forearm ending mid-image, or a lone hand): arms mostly reach
+                # towards the camera, so the far end is the elbow side
+                a_ref = pts[np.argmax(pts[:, 2])]
+            tip_k = int(np.argmax(_norms(pts - a_ref)))
+            self._ends[limb] = [vv, uu, pts, bool(anchor.any()), tip_k, None]
+        end = self._ends[limb]
+        if reverse and end[5] is None:
+            end[5] = int(np.argmax(_norms(end[2] - end[2][end[4]])))
+        return (*end[:4], end[5] if reverse else end[4])
+
     def _values(self, limb: int) -> np.ndarray:
-        sv, su = self.limb_slices[limb - 1]
-        return self.d[sv, su][self.limbs[sv, su] == limb]
+        return self.d[self.pixels(limb)]
 
     def distance(self, limb: int, point: np.ndarray, intr: Intrinsics) -> float:
         """How far (mm) a limb's nearest pixel is from a camera-frame point."""
-        sv, su = self.limb_slices[limb - 1]
-        vv, uu = np.nonzero(self.limbs[sv, su] == limb)
-        pts = _coarse_points(self.d, vv + sv.start, uu + su.start, intr, self.s)
-        return float(np.linalg.norm(pts - point, axis=1).min())
+        vv, uu = self.pixels(limb)
+        pts = _coarse_points(self.d, vv, uu, intr, self.s)
+        return float(_norms(pts - point).min())
 
     def nearest(self, limb: int) -> float:
         """The nearest depth of a limb."""
@@ -513,6 +660,19 @@ class _Coarse:
 def _dot(points: np.ndarray, v: np.ndarray) -> np.ndarray:
     """points (n, 3) . v (3,), without BLAS (whose threads stall on a busy machine)."""
     return points[:, 0] * v[0] + points[:, 1] * v[1] + points[:, 2] * v[2]
+
+
+def _norms(points: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(points, axis=1)`` of real (n, 3) points: the same sums, without its
+    copy and checks."""
+    return np.sqrt(np.add.reduce(points * points, axis=1))
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of two 3-vectors (the same products and differences) without its overhead."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
 
 
 def _principal_axis(pts: np.ndarray) -> tuple[np.ndarray, float]:
@@ -552,39 +712,24 @@ def _find_hand(
     The elbow side is where the limb touches a body or leaves the image, or else its end
     farthest from the camera; ``reverse`` takes the other end instead (fingers that reach the
     image edge, an elbow nearer to the camera than the hand)."""
-    s = coarse.s
-    sv, su = coarse.limb_slices[limb - 1]
-    vv, uu = np.nonzero(coarse.limbs[sv, su] == limb)
-    vv += sv.start
-    uu += su.start
-    pts = _coarse_points(coarse.d, vv, uu, intr, s)
-    anchor = coarse.body_contact[vv, uu] | coarse.border_contact[vv, uu]
+    vv, uu, pts, attached, tip_k = coarse.limb_end(limb, intr, reverse)
     hl = p.hand_length_mm
-    if anchor.any():
-        a_ref = pts[anchor].mean(axis=0)
-    else:
-        # a free limb (a forearm ending mid-image, or a lone hand): arms mostly reach towards
-        # the camera, so the far end is the elbow side
-        a_ref = pts[np.argmax(pts[:, 2])]
-    if reverse:
-        a_ref = pts[np.argmax(np.linalg.norm(pts - a_ref, axis=1))]
-    tip_k = int(np.argmax(np.linalg.norm(pts - a_ref, axis=1)))
     tip = pts[tip_k]
     # from here on only what is connected to the tip within reach of the forearm window: an
     # arm bent back on itself (the upper arm beside the forearm) stays out
-    ball = np.linalg.norm(pts - tip, axis=1) <= p.forearm_window[1] * p.hand_length_mm
+    ball = _norms(pts - tip) <= p.forearm_window[1] * p.hand_length_mm
     v_lo, u_lo = vv.min(), uu.min()
     img = np.zeros((vv.max() - v_lo + 1, uu.max() - u_lo + 1), dtype=bool)
     img[vv[ball] - v_lo, uu[ball] - u_lo] = True
-    pieces, _ = ndi.label(img, structure=_SQUARE)
+    pieces, _ = _label(img, diagonal=True)
     piece = pieces[vv - v_lo, uu - u_lo]
     same = piece == piece[tip_k]
     vv, uu, pts = vv[same], uu[same], pts[same]
     rel = pts - tip
-    dist_tip = np.linalg.norm(rel, axis=1)
+    dist_tip = _norms(rel)
     near = dist_tip <= p.max_reach * hl
     forearm = (dist_tip >= p.forearm_window[0] * hl) & (dist_tip <= p.forearm_window[1] * hl)
-    info: dict = {"attached": bool(anchor.any()), "forearm_points": int(forearm.sum())}
+    info: dict = {"attached": attached, "forearm_points": int(forearm.sum())}
     if forearm.sum() >= p.min_forearm_points:
         centre = pts[forearm].mean(axis=0)
         axis, elong = _principal_axis(pts[forearm])
@@ -601,9 +746,9 @@ def _find_hand(
         rel = pts - tip
         along = _dot(rel, axis)  # <= 0 towards the forearm
         across = rel - along[:, None] * axis
-        prof = near & (np.linalg.norm(across, axis=1) <= p.max_half_span * hl)
+        prof = near & (_norms(across) <= p.max_half_span * hl)
         # sideways across the arm as the camera sees it: perpendicular to axis and view ray
-        side_dir = np.cross(axis, tip / np.linalg.norm(tip))
+        side_dir = _cross(axis, tip / np.linalg.norm(tip))
         side_dir /= max(np.linalg.norm(side_dir), 1e-9)
         cut_at, how, palm_w, widens = _wrist_from_profile(
             along[prof], _dot(across[prof], side_dir), p
@@ -669,13 +814,26 @@ def _without_sure_arm(coarse: _Coarse, vv, uu, along: np.ndarray, keep: np.ndarr
     v_lo, u_lo = vv.min(), uu.min()
     img = np.zeros((vv.max() - v_lo + 1, uu.max() - u_lo + 1), dtype=bool)
     img[vv[rest] - v_lo, uu[rest] - u_lo] = True
-    pieces, _ = ndi.label(img, structure=_SQUARE)
+    pieces, _ = _label(img, diagonal=True)
     piece = pieces[vv - v_lo, uu - u_lo]
     tip_side = np.unique(piece[rest & (along >= 0.5 * along[keep].min())])
     rest &= np.isin(piece, tip_side[tip_side > 0])
     # what is left must still be a hand (an arm's stub is no hand, whatever is trimmed off)
     pitch = coarse.mm_per_px[vv[rest], uu[rest]].astype(float)
     return rest if (pitch**2).sum() >= p.min_hand_area_mm2 else keep
+
+
+def _holes(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """The pixels ``mask`` encloses (``binary_fill_holes(mask) & ~mask``), row-major, and the
+    number of the hole each is in (1..n, some unused): the 4-connected pieces of the rest that
+    do not reach the array's edge, found by one labelling (no fill from the edge)."""
+    gaps, n = _label(~mask)
+    outside = np.zeros(n + 1, dtype=bool)
+    for edge in (gaps[0], gaps[-1], gaps[:, 0], gaps[:, -1]):
+        outside[edge] = True
+    outside[0] = True  # the mask itself
+    hv, hu = np.nonzero(~outside[gaps])
+    return hv, hu, gaps[hv, hu], n
 
 
 def _filled(coarse: _Coarse, found, intr: Intrinsics, p):
@@ -685,14 +843,13 @@ def _filled(coarse: _Coarse, found, intr: Intrinsics, p):
     v0, u0 = int(vv.min()), int(uu.min())
     mask = np.zeros((int(vv.max()) - v0 + 1, int(uu.max()) - u0 + 1), dtype=bool)
     mask[vv - v0, uu - u0] = True
-    holes, n = ndi.label(ndi.binary_fill_holes(mask) & ~mask, structure=_CROSS)
-    if n == 0:
+    hv, hu, hole, n = _holes(mask)
+    if len(hv) == 0:
         return found
-    hv, hu = np.nonzero(holes)
     depth = coarse.d[hv + v0, hu + u0]
     pitch = coarse.mm_per_px[hv + v0, hu + u0].astype(float)
-    area = np.bincount(holes[hv, hu], weights=pitch**2, minlength=n + 1)
-    keep = (area[holes[hv, hu]] <= p.max_hole_mm2) & (depth > p.min_depth_mm)
+    area = np.bincount(hole, weights=pitch**2, minlength=n + 1)
+    keep = (area[hole] <= p.max_hole_mm2) & (depth > p.min_depth_mm)
     if not keep.any():
         return found
     hv, hu = hv[keep] + v0, hu[keep] + u0
@@ -729,6 +886,17 @@ def _label_turn(coarse: _Coarse, vv, uu, along: np.ndarray, p) -> float | None:
     return -((i + 0.5 + lead[i] / (lead[i] - lead[i + 1])) * b)
 
 
+def _grown(mask: np.ndarray) -> np.ndarray:
+    """``mask`` grown by 2 pixels in every direction (a 5 x 5 square), nothing beyond the array:
+    ``ndi.binary_dilation(mask, np.ones((5, 5)))`` in a quarter of its time (rows, then
+    columns, of shifted copies)."""
+    h, w = mask.shape
+    padded = np.zeros((h + 4, w + 4), dtype=bool)
+    padded[2:-2, 2:-2] = mask
+    rows = padded[:-4] | padded[1:-3] | padded[2:-2] | padded[3:-1] | padded[4:]
+    return rows[:, :-4] | rows[:, 1:-3] | rows[:, 2:-2] | rows[:, 3:-1] | rows[:, 4:]
+
+
 def _with_small_pieces(
     coarse: _Coarse,
     found,
@@ -751,7 +919,7 @@ def _with_small_pieces(
     v1, u1 = int(vv.max()) + m + 1, int(uu.max()) + m + 1
     hand = np.zeros(coarse.limbs[v0:v1, u0:u1].shape, dtype=bool)
     hand[vv - v0, uu - u0] = True
-    near = ndi.binary_dilation(hand, _SQUARE_5)
+    near = _grown(hand)
     beyond = np.zeros(0, dtype=int)
     other = coarse.other[v0:v1, u0:u1]
     if (near & other).any():
@@ -767,9 +935,9 @@ def _with_small_pieces(
                    min(max([u1] + [c.stop for _, c in boxes]) + m, w)))  # fmt: skip
         hand_b = np.zeros(coarse.limbs[b].shape, dtype=bool)
         hand_b[vv - b[0].start, uu - b[1].start] = True
-        by_object = ndi.binary_dilation(np.isin(coarse.other_pieces[b], held), _SQUARE_5)
+        by_object = _grown(np.isin(coarse.other_pieces[b], held))
         limbs_b = coarse.limbs[b]
-        beyond = np.unique(limbs_b[by_object & ~ndi.binary_dilation(hand_b, _SQUARE_5)])
+        beyond = np.unique(limbs_b[by_object & ~_grown(hand_b)])
         beyond = beyond[beyond > 0]
         beyond = beyond[coarse.limb_area[beyond] < p.min_hand_area_mm2]
     around = near & ~hand
@@ -783,9 +951,7 @@ def _with_small_pieces(
         if int(k) in cut_parts:
             pieces.append(cut_parts[int(k)])
             continue
-        sv, su = coarse.limb_slices[k - 1]
-        lv, lu = np.nonzero(coarse.limbs[sv, su] == k)
-        pieces.append((lv + sv.start, lu + su.start))
+        pieces.append(coarse.pixels(int(k)))
     ov = np.concatenate([a for a, _ in pieces])
     ou = np.concatenate([b for _, b in pieces])
     # a piece behind the hand must be of a finger's size, not a surface the hand is in front of
@@ -801,7 +967,7 @@ def _with_small_pieces(
     ok = (
         ((opts[:, 2] <= z_far) | (finger_sized & (opts[:, 2] <= z_far + p.piece_behind_mm)))
         & (_dot(rel, axis) >= cut_at)
-        & (np.linalg.norm(rel, axis=1) <= p.max_reach * p.hand_length_mm)
+        & (_norms(rel) <= p.max_reach * p.hand_length_mm)
         # nor what the forest is sure is arm (a forearm split from the hand by a depth jump)
         & (coarse.arm_share[ov, ou] - coarse.hand_share[ov, ou] <= p.sure_arm_lead)
     )
@@ -841,6 +1007,21 @@ def _joined_with_pieces(coarse: _Coarse, found, info: dict, intr: Intrinsics, p)
     return joined, {**info, "score": score}
 
 
+def _median3(x: np.ndarray) -> np.ndarray:
+    """``ndi.median_filter(x, size=3, mode="nearest")`` of a 1-D array without NaN, in a
+    tenth of its time (the median of three is the largest of the smaller two)."""
+    padded = np.concatenate([x[:1], x, x[-1:]])
+    a, b, c = padded[:-2], x, padded[2:]
+    return np.maximum(np.minimum(a, b), np.minimum(np.maximum(a, b), c))
+
+
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a short 1-D array without NaN, in a tenth of its time."""
+    x = np.sort(x)
+    m = len(x) // 2
+    return float(x[m] if len(x) % 2 else (x[m - 1] + x[m]) / 2)
+
+
 def _wrist_from_profile(along: np.ndarray, side: np.ndarray, p: SegmentationParams):
     """Where the arm widens from forearm to palm, scanning from the forearm towards the tip.
 
@@ -857,17 +1038,16 @@ def _wrist_from_profile(along: np.ndarray, side: np.ndarray, p: SegmentationPara
     lo_side = np.full(n_bins, np.inf)
     np.maximum.at(hi_side, k, side)
     np.minimum.at(lo_side, k, side)
-    width = np.where(np.isfinite(hi_side), hi_side - lo_side, 0.0)
-    width = ndi.median_filter(width, size=3, mode="nearest")
+    width = _median3(np.where(np.isfinite(hi_side), hi_side - lo_side, 0.0))
     centres = -(np.arange(n_bins) + 0.5) * b  # bin i covers along in (-(i+1) b, -i b]
     lo, hi = -p.wrist_window[1] * hl, -p.wrist_window[0] * hl
     window = np.flatnonzero((centres >= lo) & (centres <= hi))  # tip side first
-    far = window[centres[window] <= lo + p.forearm_fraction * (hi - lo)]
-    far = far[width[far] > 0]
+    in_far = (centres[window] <= lo + p.forearm_fraction * (hi - lo)) & (width[window] > 0)
+    far = window[in_far]
     palm_w = float(width[: window[-1] + 1].max())
     if len(far) < 2:
         return lo, "none (nothing of the arm beyond the wrist window)", palm_w, False
-    forearm_w = float(np.median(width[far]))
+    forearm_w = _median(width[far])
     # a slice unlike the forearm: wider (the palm, seen from the front), or thinner (the palm
     # edge-on, a fist from the side)
     # slices far thinner than the forearm hold too few points to measure (a surface seen at a
@@ -881,7 +1061,6 @@ def _wrist_from_profile(along: np.ndarray, side: np.ndarray, p: SegmentationPara
     # wider, a torso or the image edge); the palm: the first two slices in a row unlike it on
     # its tip side
     like = measured[window] & ~unlike[window]
-    in_far = np.isin(window, far)
     best, best_len, best_start, run, run_far = (0, 0), 0, None, 0, 0
     for j, is_like in enumerate(like):
         run, run_far = (run + 1, run_far + int(in_far[j])) if is_like else (0, 0)
@@ -935,7 +1114,7 @@ def segment_hands(
             tried.append({"limb_depth_mm": round(coarse.limb_depth[limb]), **info})
             if point is not None and len(found[2]):
                 # pointed at: the try whose hand part holds the point wins, whatever its score
-                gap = float(np.linalg.norm(found[2] - point, axis=1).min())
+                gap = float(_norms(found[2] - point).min())
                 info = {k: v for k, v in info.items() if k != "rejected"}
                 info["score"] = -gap
             if "rejected" not in info:
@@ -1031,7 +1210,7 @@ def _holds_something(coarse: _Coarse, found) -> bool:
            slice(max(int(uu.min()) - 2, 0), min(int(uu.max()) + 3, w)))  # fmt: skip
     hand = np.zeros(coarse.d[win].shape, dtype=bool)
     hand[vv - win[0].start, uu - win[1].start] = True
-    return bool((ndi.binary_dilation(hand, _SQUARE_5) & coarse.other[win]).any())
+    return bool((_grown(hand) & coarse.other[win]).any())
 
 
 def _checked(frame: DepthFrame, coarse: _Coarse, hand: HandSegment, held: bool, p) -> HandSegment:
@@ -1117,7 +1296,7 @@ def _refine(frame: DepthFrame, coarse: _Coarse, found, p: SegmentationParams, in
     sel = np.zeros((nr * s, nc * s), dtype=bool)
     sel[kv, ku] = True
     # only the pieces that hold a pixel the coarse search called hand
-    labels, _ = ndi.label(sel, structure=_CROSS)
+    labels, _ = _label(sel)
     good = np.zeros(labels.max() + 1, dtype=bool)
     good[labels[(vv - r0) * s + half, (uu - c0) * s + half]] = True
     good[0] = False
@@ -1126,7 +1305,8 @@ def _refine(frame: DepthFrame, coarse: _Coarse, found, p: SegmentationParams, in
         raise SegmentationError(f"frame {frame.index}: the hand found on the coarse grid is empty")
     sel[kv[~fine], ku[~fine]] = False
     idx = idx[fine]
-    points = np.stack([wx[idx], wy[idx], wz[idx]], axis=1)  # row-major, like the image
+    points = np.empty((len(idx), 3))  # row-major, like the image
+    points[:, 0], points[:, 1], points[:, 2] = wx[idx], wy[idx], wz[idx]
     rows, cols = cv[idx], cu[idx]
     r_lo, r_hi, c_lo, c_hi = int(rows[0]), int(rows[-1]) + 1, int(cols.min()), int(cols.max()) + 1
     crop_depth = np.where(sel[r_lo:r_hi, c_lo:c_hi], crop[r_lo:r_hi, c_lo:c_hi], np.float32(0))
