@@ -33,6 +33,9 @@ reads as hand, arm, body, object or background (:mod:`handviz.depth.classifier`)
 4. Back on the full-resolution image, around the coarse hand: the pixels whose depth agrees
    with the coarse hand pixels near them, on the hand's side of the wrist plane, and not in a
    cell the forest called an object or a body.
+5. The fine stage (:mod:`handviz.depth.fine`): a third forest checks the hand's full-resolution
+   pixels and a ring around it; what it calls hand in the ring joins, and where the forests saw
+   an object touching the hand, what it calls something else leaves.
 
 :func:`segment_hands` returns every hand found, best first; :func:`segment_hand` the best, or
 the one at a pixel the user pointed at (``near=(u, v)``).
