@@ -117,18 +117,30 @@ CONTEXT_DEPTH, CONTEXT_SHARES = 200, 300
 CONTEXT_PER_CLASS = (150, 400, 250, 150, 400)
 
 
+def channel_probes(
+    rng: np.random.Generator,
+    n_depth: int,
+    n_probes: int,
+    n_channels: int,
+    longest_mm: float,
+    shortest_mm: float = 4.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """A later stage's probes (F, 4) in mm and their channels (F,): n_depth depth comparisons
+    (channel -1), then each channel at the pixel, then n_probes channels at offsets a (lengths
+    log-uniform shortest_mm to longest_mm, any direction, any channel)."""
+    length = np.exp(rng.uniform(np.log(shortest_mm), np.log(longest_mm), n_probes))
+    angle = rng.uniform(0.0, 2 * np.pi, n_probes)
+    probe = np.zeros((n_probes + n_channels, 4), dtype=np.float32)
+    probe[n_channels:, 0] = length * np.cos(angle)
+    probe[n_channels:, 1] = length * np.sin(angle)
+    channels = np.r_[np.full(n_depth, -1), np.arange(n_channels),
+                     rng.integers(0, n_channels, n_probes)]  # fmt: skip
+    return np.concatenate([offsets(n_depth, rng), probe]), channels.astype(np.int32)
+
+
 def context_offsets(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """The second stage's probes (F, 4) in mm and their channels (F,): -1 a depth comparison,
-    c the first stage's share of class c at offset a."""
-    n_classes = len(LABEL_NAMES)
-    length = np.exp(rng.uniform(np.log(4.0), np.log(250.0), CONTEXT_SHARES))
-    angle = rng.uniform(0.0, 2 * np.pi, CONTEXT_SHARES)
-    share = np.zeros((CONTEXT_SHARES + n_classes, 4), dtype=np.float32)
-    share[n_classes:, 0] = length * np.cos(angle)
-    share[n_classes:, 1] = length * np.sin(angle)
-    channels = np.r_[np.arange(n_classes), rng.integers(0, n_classes, CONTEXT_SHARES)]
-    offs = np.concatenate([offsets(CONTEXT_DEPTH, rng), share])
-    return offs, np.r_[np.full(CONTEXT_DEPTH, -1), channels].astype(np.int32)
+    """The second stage's probes and channels: c the first stage's share of class c."""
+    return channel_probes(rng, CONTEXT_DEPTH, CONTEXT_SHARES, len(LABEL_NAMES), 250.0)
 
 
 def sample_context(scene, rng: np.random.Generator, offs: np.ndarray, channels: np.ndarray):
@@ -160,16 +172,8 @@ FINE_PER_GROUP = (400, 300, 200, 200)
 
 
 def fine_offsets(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """The fine stage's probes (F, 4) in mm and their channels (F,): -1 a depth comparison, c
-    channel c of handviz.depth.fine.FINE_CHANNELS at offset a."""
-    n = len(FINE_CHANNELS)
-    length = np.exp(rng.uniform(np.log(3.0), np.log(200.0), FINE_SHARES))
-    angle = rng.uniform(0.0, 2 * np.pi, FINE_SHARES)
-    probe = np.zeros((FINE_SHARES + n, 4), dtype=np.float32)
-    probe[n:, 0] = length * np.cos(angle)
-    probe[n:, 1] = length * np.sin(angle)
-    channels = np.r_[np.full(FINE_DEPTH, -1), np.arange(n), rng.integers(0, n, FINE_SHARES)]
-    return np.concatenate([offsets(FINE_DEPTH, rng), probe]), channels.astype(np.int32)
+    """The fine stage's probes and channels: c channel c of handviz.depth.fine.FINE_CHANNELS."""
+    return channel_probes(rng, FINE_DEPTH, FINE_SHARES, len(FINE_CHANNELS), 200.0, 3.0)
 
 
 def sample_fine(scene, rng: np.random.Generator, offs: np.ndarray, channels: np.ndarray):
