@@ -84,14 +84,28 @@ def fine_window(
     m = np.zeros(d.shape, dtype=bool)
     m[vs - win[0].start, us - win[1].start] = True
     # the hand's depths within the ring's reach of each pixel, on every second pixel each way
-    # (the ring is tens of pixels wide), then brought back to the window
-    m2, d2 = m[::2, ::2], d[::2, ::2]
+    # (the ring is tens of pixels wide), then brought back: only in the box that the ring can
+    # reach (its first row and column even, on the same grid as the window's)
+    box = _ring_box(vs - win[0].start, us - win[1].start, ring, d.shape)
+    m2, d2 = m[box][::2, ::2], d[box][::2, ::2]
     gate, size = np.float32(gate_mm), ring + 1
     hi = ndi.maximum_filter(np.where(m2, d2, -np.inf), size=size) + gate
     lo = ndi.minimum_filter(np.where(m2, d2, np.inf), size=size) - gate
-    hi = np.repeat(np.repeat(hi, 2, axis=0), 2, axis=1)[: d.shape[0], : d.shape[1]]
-    lo = np.repeat(np.repeat(lo, 2, axis=0), 2, axis=1)[: d.shape[0], : d.shape[1]]
-    return win, d, m, m | ((d > 0) & (d >= lo) & (d <= hi))
+    shape = d[box].shape
+    hi = np.repeat(np.repeat(hi, 2, axis=0), 2, axis=1)[: shape[0], : shape[1]]
+    lo = np.repeat(np.repeat(lo, 2, axis=0), 2, axis=1)[: shape[0], : shape[1]]
+    region = m.copy()
+    region[box] |= (d[box] > 0) & (d[box] >= lo) & (d[box] <= hi)
+    return win, d, m, region
+
+
+def _ring_box(vs: np.ndarray, us: np.ndarray, ring: int, shape: tuple[int, int]):
+    """The slices of a window that the ring around pixels (vs, us) can reach, starting at an
+    even row and column."""
+    reach = ring + 4  # the filter's half-width on the half grid, and its rounding
+    r0, c0 = max(int(vs.min()) - reach, 0) // 2 * 2, max(int(us.min()) - reach, 0) // 2 * 2
+    return (slice(r0, min(int(vs.max()) + reach + 1, shape[0])),
+            slice(c0, min(int(us.max()) + reach + 1, shape[1])))  # fmt: skip
 
 
 def fine_shares(coarse: _Coarse, win: tuple[slice, slice], m: np.ndarray) -> np.ndarray:
@@ -136,8 +150,13 @@ def fine_mask(
     forest = forest or fine_forest()
     win, d, m, region = fine_window(depth, crop, corner, fx, ring_mm, gate_mm)
     shares = fine_shares(coarse, win, m)
+    # the pixels checked lie in the box the ring reaches; work there, in window coordinates
+    box = _bounds(region)
+    mb, rb = m[box], region[box]
     # the hand's own pixels stay whatever the forest says (keep_share 0): only the ring is read
-    r, c = np.nonzero(region & ~m if keep_share <= 0 else region)
+    r, c = np.nonzero(rb & ~mb if keep_share <= 0 else rb)
+    r += box[0].start
+    c += box[1].start
     t = max(1, int(np.ceil(np.sqrt(len(r) / budget))))  # read every t-th pixel each way
     asked = (r % t == t // 2) & (c % t == t // 2)
     ra, ca = r[asked], c[asked]
@@ -155,14 +174,23 @@ def fine_mask(
     if keep_share <= 0:
         prob[m] = 1.0
     prob[r, c] = p
-    keep = prob >= np.where(m, np.float32(keep_share), np.float32(add_share))
+    pb = prob[box]
+    keep = np.zeros(d.shape, dtype=bool)
+    keep_b = pb >= np.where(mb, np.float32(keep_share), np.float32(add_share))
     # the pieces that overlap the coarse hand (a thumb split off by a depth jump is one); where
     # its pixels may leave, not the crumbs they leave of a held object
-    pieces, n = ndi.label(keep, structure=_SQUARE)
+    pieces, n = ndi.label(keep_b, structure=_SQUARE)
     if n == 0:
         return win, keep, prob
     size = np.bincount(pieces.ravel(), minlength=n + 1)
-    over = np.bincount(pieces.ravel(), weights=m.ravel(), minlength=n + 1)
+    over = np.bincount(pieces.ravel(), weights=mb.ravel(), minlength=n + 1)
     size[0], over[0] = 0, 0
     good = (over > 0) & (size >= (CRUMB_SHARE if keep_share > 0 else 0.0) * size.max())
-    return win, good[pieces], prob
+    keep[box] = good[pieces]
+    return win, keep, prob
+
+
+def _bounds(mask: np.ndarray) -> tuple[slice, slice]:
+    """The slices of the smallest box that holds a mask's pixels."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    return slice(int(rows[0]), int(rows[-1]) + 1), slice(int(cols[0]), int(cols[-1]) + 1)
