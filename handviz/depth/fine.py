@@ -12,11 +12,13 @@ within ``fine_gate_mm``; see :class:`handviz.depth.segmentation.SegmentationPara
   a wide blob in front of them);
 - the coarse forests' shares (hand, arm, object) there.
 
-It says whether the pixel belongs to this hand. The pixels it calls hand (``fine_keep_share``
-for the coarse hand's own, ``fine_add_share`` for the ring's), in the pieces that overlap the
-coarse hand, are the hand; when it keeps too little (``fine_min_kept``), the coarse hand
-stands. It reads a subsample of the pixels (at most ``fine_budget``; each pixel takes the
-mean of the read ones in its 3 x 3 block neighbourhood), about a millisecond a frame.
+It says whether the pixel belongs to this hand. The ring's pixels it calls hand
+(``fine_add_share``) join; the coarse hand's own leave below ``fine_keep_share``, but only when
+the coarse forests saw an object touching the hand (on real palms, flat as a box, this forest
+alone is not to be trusted), and otherwise are not read at all. The pieces that overlap the
+coarse hand are the hand; when it keeps too little (``fine_min_kept``), the coarse hand stands.
+It reads a subsample of the pixels (at most ``fine_budget``; each pixel takes the mean of the
+read ones in its 3 x 3 block neighbourhood), about 2 ms a frame.
 """
 
 from __future__ import annotations
