@@ -137,7 +137,10 @@ class AnimatePanel(Panel):
         with sent_together(server, flush=not playing):
             # playing and scrubbing are not edits: no undo step
             self.ctx.store.set(theta, source, step=source != PLAYING)
-            if not playing or time.monotonic() - self._time_shown_at >= TIME_EVERY_S:
+            # while playing, the time follows TIME_EVERY_S apart, but at once when it goes back
+            # (a play from the end restarts at 0, a loop wraps): never ahead of the pose
+            due = time.monotonic() - self._time_shown_at >= TIME_EVERY_S
+            if not playing or due or t < self.time.value:
                 self._show_time(t)
 
     def _show_time(self, t: float) -> None:

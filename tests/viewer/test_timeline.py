@@ -270,3 +270,28 @@ def test_the_downloads_are_handviz_animations_own_files(make_app, model, tmp_pat
     assert got["animation.glb"] == animation_glb(anim, model)
     scene = trimesh.load(trimesh.util.wrap_as_stream(got["animation.glb"]), file_type="glb")
     assert len(scene.geometry) == len(model.primitives())
+
+
+def test_a_play_from_the_end_shows_its_restart_time_at_once(make_app, model):
+    # while playing, the time slider follows ten times a second; but a play from the end
+    # restarts at 0, and the slider must not go on showing the end while the hand starts over
+    app = make_app(fake_backends(model))
+    panel = app.panel(AnimatePanel)
+    panel.timeline.add_key(pose(pip_I=5.0), 0.0)
+    panel.timeline.add_key(pose(pip_I=80.0), 1.0)
+    panel.timeline.seek(1.0)
+    assert wait_until(lambda: panel.time.value == 1.0)
+    seen = []
+    show = panel._show
+
+    def spy(theta, t, source):
+        show(theta, t, source)
+        seen.append((t, panel.time.value))
+
+    panel.timeline._show = spy  # what the timeline calls with each pose it shows
+    assert panel.timeline.play()
+    assert wait_until(lambda: len(seen) >= 5, 5)
+    panel.timeline.pause()
+    # never a time shown ahead of the pose shown (a frame's rounding aside)
+    assert all(shown <= t + 1e-6 for t, shown in seen), seen[:5]
+    assert seen[0][0] == 0.0 and seen[0][1] == 0.0
