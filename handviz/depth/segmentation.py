@@ -309,17 +309,22 @@ class SegmentationParams:
     #: pixels and those of a ring this wide around it (no farther in depth from the hand than
     #: fine_gate_mm: the wrist's last cm the coarse cut left out), reading at most fine_budget
     #: of them. A ring pixel joins if its hand share is at least fine_add_share. A hand pixel
-    #: leaves only when the coarse forests saw an object touching the hand (a held bottle they
-    #: split between hand and object), and its hand share is below fine_keep_share: on real
-    #: palms, flat as a box, the fine forest alone is not to be trusted. If less than
-    #: fine_min_kept of the hand's pixels are kept, the coarse hand stands
+    #: leaves only when the coarse forests saw an object or a body touching the hand, and its
+    #: hand share is below fine_keep_share: on real palms, flat as a box, the fine forest alone
+    #: is not to be trusted. Touching in depth too (a held bottle they split between hand and
+    #: object), any hand pixel may leave, below fine_held_share; touching in the image only (a
+    #: torso far behind the wrist, a surface far behind a thumb), only those within
+    #: fine_wrist_mm of the wrist. If less than fine_min_kept of the hand's pixels are kept, the
+    #: coarse hand stands
     fine: bool = True
     fine_ring_mm: float = 35.0
     fine_gate_mm: float = 40.0
     fine_budget: int = 500
     fine_keep_share: float = 0.3
+    fine_held_share: float = 0.45
     fine_add_share: float = 0.5
     fine_min_kept: float = 0.3
+    fine_wrist_mm: float = 30.0
 
     def __post_init__(self) -> None:
         if self.coarse_stride is not None and self.coarse_stride < 1:
@@ -334,6 +339,9 @@ class SegmentationParams:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.max_hands < 1:
             raise ValueError(f"max_hands must be at least 1, got {self.max_hands}")
+        for name in ("fine_keep_share", "fine_held_share", "fine_add_share", "fine_min_kept"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be between 0 and 1, got {getattr(self, name)}")
 
     def plane_options(self) -> dict:
         """The plane_* knobs as :func:`handviz.depth.planes.supporting_planes` takes them."""
@@ -763,10 +771,14 @@ def _find_hand(
         if turn is not None and turn < cut_at:
             overrule = p.labels_overrule_elbow_mm
         info.update(profile_cut_mm=round(float(cut_at)), label_turn_mm=turn and round(turn))
-        if turn is not None and abs(turn - cut_at) > overrule:
+        edge_on = palm_w < p.min_palm_width_mm
+        # a palm seen edge-on looks like a forearm to the forest: when the profile saw it (a
+        # slice thinner than the forearm), a turn on its tip side is the forest's mistake
+        mistaken = edge_on and not widens and turn is not None and turn > cut_at
+        if turn is not None and abs(turn - cut_at) > overrule and not mistaken:
             cut_at, how = turn, f"labels (arm to hand; the profile said {how})"
         info.update(axis_elongation=round(elong, 2), palm_width_mm=round(palm_w, 1))
-        if palm_w < p.min_palm_width_mm:
+        if edge_on:
             how = "none (too narrow for a palm)"
     else:
         # no forearm in view: keep the whole limb near the tip, no cut
@@ -1141,7 +1153,7 @@ def segment_hands(
         except SegmentationError:
             continue
         if p.fine:
-            hand = _checked(frame, coarse, hand, _holds_something(coarse, found), p)
+            hand = _checked(frame, coarse, hand, _contact(coarse, found, p), p)
         hands.append(hand)
     if not hands:
         raise SegmentationError(_nothing_seen(frame, coarse, tried, p, near))
@@ -1204,31 +1216,54 @@ def _nothing_seen(frame, coarse: _Coarse, tried: list, p, near) -> str:
     )
 
 
-def _holds_something(coarse: _Coarse, found) -> bool:
-    """Whether the forests saw an object (or a body) touching the coarse hand: a held bottle
-    whose cells they split between hand and object."""
+def _contact(coarse: _Coarse, found, p: SegmentationParams) -> tuple[bool, bool]:
+    """Whether the forests saw an object or a body touching the coarse hand in the image (a
+    held bottle whose cells they split between hand and object, a torso behind the wrist), and
+    whether one touches it in depth too (within ``fine_gate_mm`` of the hand's cells beside it;
+    not a surface far behind a finger)."""
     vv, uu = found[:2]
     h, w = coarse.d.shape
     win = (slice(max(int(vv.min()) - 2, 0), min(int(vv.max()) + 3, h)),
            slice(max(int(uu.min()) - 2, 0), min(int(uu.max()) + 3, w)))  # fmt: skip
     hand = np.zeros(coarse.d[win].shape, dtype=bool)
     hand[vv - win[0].start, uu - win[1].start] = True
-    return bool((_grown(hand) & coarse.other[win]).any())
+    contact = _grown(hand) & coarse.other[win]
+    if not contact.any():
+        return False, False
+    d = coarse.d[win]
+    gate = np.float32(p.fine_gate_mm)
+    hi = ndi.maximum_filter(np.where(hand, d, -np.inf), size=3)[contact] + gate
+    lo = ndi.minimum_filter(np.where(hand, d, np.inf), size=3)[contact] - gate
+    return True, bool(((d[contact] >= lo) & (d[contact] <= hi)).any())
 
 
-def _checked(frame: DepthFrame, coarse: _Coarse, hand: HandSegment, held: bool, p) -> HandSegment:
+def _checked(
+    frame: DepthFrame, coarse: _Coarse, hand: HandSegment, contact: tuple[bool, bool], p
+) -> HandSegment:
     """The hand after the fine stage (:mod:`handviz.depth.fine`), or as it was when the fine
     forest keeps too little of it (it is not the forest's to reject a hand). Its pixels leave
-    only if the hand ``held`` something (see ``fine_keep_share``)."""
+    only where something touches it (``contact``, see :func:`_contact` and
+    ``fine_keep_share``): anywhere if it touches in depth too, else only within
+    ``fine_wrist_mm`` of the wrist (the forest's doubts about a real thumb beside a surface far
+    behind it are not to be trusted, its wrist before a torso are)."""
     intr = frame.intrinsics
     u0, v0 = hand.bbox[:2]
+    touches, holds = contact
     win, keep, _ = fine_mask(frame.depth, intr.fx, intr.fy, hand.crop_depth > 0, (v0, u0),
                              coarse, p.fine_ring_mm, p.fine_gate_mm, p.fine_budget,
-                             p.fine_keep_share if held else 0.0, p.fine_add_share)  # fmt: skip
-    rows, cols = np.nonzero(keep)  # row-major, like the image
-    if len(rows) < p.fine_min_kept * hand.n_points:
-        hand.info["fine"] = f"the coarse hand ({len(rows)} of its {hand.n_points} pixels kept)"
+                             (p.fine_held_share if holds else p.fine_keep_share) if touches
+                             else 0.0, p.fine_add_share)  # fmt: skip
+    kept = int(np.count_nonzero(keep))
+    if kept < p.fine_min_kept * hand.n_points:
+        hand.info["fine"] = f"the coarse hand ({kept} of its {hand.n_points} pixels kept)"
         return hand
+    if touches and not holds:
+        cv, cu = np.nonzero(hand.crop_depth > 0)  # row-major, like hand.points
+        far = np.ones(len(cv), dtype=bool)
+        if hand.info.get("wrist") is not None:
+            far = (hand.points - hand.info["wrist"]) @ hand.info["axis"] >= p.fine_wrist_mm
+        keep[cv[far] + v0 - win[0].start, cu[far] + u0 - win[1].start] = True
+    rows, cols = np.nonzero(keep)  # row-major, like the image
     rows, cols = rows + win[0].start, cols + win[1].start
     z = frame.depth[rows, cols]
     r_lo, r_hi, c_lo, c_hi = int(rows[0]), int(rows[-1]) + 1, int(cols.min()), int(cols.max()) + 1

@@ -115,3 +115,40 @@ def test_the_fine_stage_takes_held_objects_out_of_the_hand():
     recall0, precision0 = np.mean(without, axis=0)
     assert precision > precision0 + 0.03
     assert recall > recall0 - 0.02
+
+
+def test_what_may_leave_the_hand_depends_on_what_touches_it(scene_and_coarse, monkeypatch):
+    # A fine forest that would take the hand's tip half away: something touching the hand in
+    # depth (a held object) lets it, at the held object's bar (fine_held_share); something
+    # touching it in the image only (a torso far behind) lets it trim only the last
+    # fine_wrist_mm before the wrist; nothing touching it: only the ring is read.
+    import handviz.depth.segmentation as segmentation
+
+    frame, coarse, hand, p = scene_and_coarse
+    p = replace(p, fine=True)
+    asked = []
+    cv, cu = np.nonzero(hand.crop_depth > 0)
+    along = (hand.points - hand.info["wrist"]) @ hand.info["axis"]
+    tip_half = along > np.median(along)
+    near_wrist = along < p.fine_wrist_mm
+    assert near_wrist.any() and (~near_wrist & ~tip_half).any()
+
+    def fine_mask(depth, fx, fy, crop, corner, coarse, ring, gate, budget, keep_share, add):
+        asked.append(keep_share)
+        win = (
+            slice(corner[0], corner[0] + crop.shape[0]),
+            slice(corner[1], corner[1] + crop.shape[1]),
+        )
+        keep = crop.copy()
+        if keep_share > 0:  # the tip half and the pixels next to the wrist leave
+            keep[cv[tip_half | near_wrist], cu[tip_half | near_wrist]] = False
+        return win, keep, keep.astype(np.float32)
+
+    monkeypatch.setattr(segmentation, "fine_mask", fine_mask)
+    held = segmentation._checked(frame, coarse, hand, (True, True), p)
+    beside = segmentation._checked(frame, coarse, hand, (True, False), p)
+    alone = segmentation._checked(frame, coarse, hand, (False, False), p)
+    assert asked == [p.fine_held_share, p.fine_keep_share, 0.0]
+    assert held.n_points == (~tip_half & ~near_wrist).sum()
+    assert beside.n_points == (~near_wrist).sum()
+    assert alone.n_points == hand.n_points

@@ -158,6 +158,8 @@ def test_parameters_are_checked():
         SegmentationParams(min_depth_mm=900, max_depth_mm=800)
     with pytest.raises(ValueError, match="jump_mm"):
         SegmentationParams(jump_mm=0)
+    with pytest.raises(ValueError, match="fine_held_share must be between 0 and 1, got 1.5"):
+        SegmentationParams(fine_held_share=1.5)
 
 
 def test_other_resolutions_use_a_matching_coarse_grid(model):
@@ -420,3 +422,34 @@ def test_a_palm_seen_edge_on_is_cut_where_the_forest_sees_the_arm_begin():
     assert seg.info["cut"].startswith("labels")
     assert seg.info["label_turn_mm"] < seg.info["profile_cut_mm"]
     assert recall >= 0.9 and precision >= 0.9
+
+
+def test_a_palm_seen_edge_on_is_not_cut_where_the_forest_takes_it_for_arm():
+    # Scene 163 of the development seed 13: a hand from the side, its palm edge-on (a slice
+    # thinner than the forearm where the width profile puts the wrist). The forest calls the
+    # palm's lower half arm, and its turn, 50 mm towards the tip, cut a quarter of the hand
+    # off. On the tip side of a wrist the profile saw, the turn no longer overrules.
+    scene, seg, recall, precision = _scene_scores(13, 163, "side")
+    assert seg.info["palm_width_mm"] < SegmentationParams().min_palm_width_mm
+    assert seg.info["label_turn_mm"] > seg.info["profile_cut_mm"] + 40
+    assert recall >= 0.9 and precision >= 0.9
+
+
+def test_on_real_frames_the_fine_stage_takes_nothing_from_the_hand_beyond_its_wrist(sr305_dir):
+    # Frame 110 of the first SR305 recording: its thumb lies beside a surface far behind it,
+    # which the forests call body. That opened the fine stage's gate, and the fine forest,
+    # unsure of the real thumb, took its outer half away (800 pixels). Something touching the
+    # hand in the image only lets the fine stage trim the wrist; nothing on these 19 frames
+    # touches a hand in depth, so every pixel of the coarse hand farther than fine_wrist_mm
+    # from its wrist stays.
+    p = SegmentationParams()
+    for key in sorted(ANNOT):
+        frame = open_recording(sr305_dir / key, sensor="sr305")[0]
+        coarse = segment_hand(frame, SegmentationParams(fine=False))
+        seg = segment_hand(frame, p)
+        wrist, axis = coarse.info["wrist"], coarse.info["axis"]
+        far = coarse.mask.copy()
+        if wrist is not None:
+            v, u = np.nonzero(coarse.mask)
+            far[v, u] = (coarse.points - wrist) @ axis >= p.fine_wrist_mm
+        assert (seg.mask & far).sum() == far.sum(), key
