@@ -18,7 +18,7 @@ the coarse forests saw an object touching the hand (on real palms, flat as a box
 alone is not to be trusted), and otherwise are not read at all. The pieces that overlap the
 coarse hand are the hand; when it keeps too little (``fine_min_kept``), the coarse hand stands.
 It reads a subsample of the pixels (at most ``fine_budget``; each pixel takes the mean of the
-read ones in its 3 x 3 block neighbourhood), about 2 ms a frame.
+read ones in its 3 x 3 block neighbourhood), about 2.5 ms a frame.
 """
 
 from __future__ import annotations
@@ -59,6 +59,17 @@ def fine_forest() -> PixelForest:
     return shipped_forest(FINE_FOREST_FILE, "fine-stage pixel classifier", make)
 
 
+def depth_band(
+    d: np.ndarray, mask: np.ndarray, size: int, gate_mm: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """At each pixel, the depths within ``gate_mm`` of the ``mask``'s depths in the size x size
+    box around it: (lo, hi), float32 (empty, lo > hi, where the box holds none of the mask)."""
+    gate = np.float32(gate_mm)
+    hi = ndi.maximum_filter(np.where(mask, d, -np.inf), size=size) + gate
+    lo = ndi.minimum_filter(np.where(mask, d, np.inf), size=size) - gate
+    return lo, hi
+
+
 def fine_window(
     depth: np.ndarray,
     crop: np.ndarray,
@@ -90,9 +101,7 @@ def fine_window(
     # reach (its first row and column even, on the same grid as the window's)
     box = _ring_box(vs - win[0].start, us - win[1].start, ring, d.shape)
     m2, d2 = m[box][::2, ::2], d[box][::2, ::2]
-    gate, size = np.float32(gate_mm), ring + 1
-    hi = ndi.maximum_filter(np.where(m2, d2, -np.inf), size=size) + gate
-    lo = ndi.minimum_filter(np.where(m2, d2, np.inf), size=size) - gate
+    lo, hi = depth_band(d2, m2, ring + 1, gate_mm)
     shape = d[box].shape
     hi = np.repeat(np.repeat(hi, 2, axis=0), 2, axis=1)[: shape[0], : shape[1]]
     lo = np.repeat(np.repeat(lo, 2, axis=0), 2, axis=1)[: shape[0], : shape[1]]

@@ -52,7 +52,7 @@ from scipy import ndimage as ndi
 
 from handviz.depth.camera import Intrinsics, camera_to_world, pixels_to_world
 from handviz.depth.classifier import coarse_stride, context_forest, pixel_forest
-from handviz.depth.fine import fine_mask
+from handviz.depth.fine import depth_band, fine_mask
 from handviz.depth.frames import DepthFrame
 from handviz.depth.labels import ARM, BODY, HAND, OBJECT
 from handviz.depth.planes import supporting_planes
@@ -1231,10 +1231,8 @@ def _contact(coarse: _Coarse, found, p: SegmentationParams) -> tuple[bool, bool]
     if not contact.any():
         return False, False
     d = coarse.d[win]
-    gate = np.float32(p.fine_gate_mm)
-    hi = ndi.maximum_filter(np.where(hand, d, -np.inf), size=3)[contact] + gate
-    lo = ndi.minimum_filter(np.where(hand, d, np.inf), size=3)[contact] - gate
-    return True, bool(((d[contact] >= lo) & (d[contact] <= hi)).any())
+    lo, hi = depth_band(d, hand, 3, p.fine_gate_mm)
+    return True, bool(((d >= lo) & (d <= hi))[contact].any())
 
 
 def _checked(
